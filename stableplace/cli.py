@@ -1,0 +1,131 @@
+"""The ``stableplace`` command line.
+
+Every user error is one line on stderr (``error: …``) and exit status 2; see
+:mod:`stableplace.errors`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from stableplace.errors import StableplaceError
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
+                  help="Diverse stable placements of rigid objects on a plane, and regrasping.")
+objects_app = typer.Typer(help="The procedural mechanical-part catalog.")
+dataset_app = typer.Typer(help="Ground-truth datasets from random drops in PyBullet.")
+app.add_typer(objects_app, name="objects")
+app.add_typer(dataset_app, name="dataset")
+
+
+def _print_json(data) -> None:
+    typer.echo(json.dumps(data, indent=1))
+
+
+# -- objects ------------------------------------------------------------------------------
+@objects_app.command("list")
+def objects_list(split: Optional[str] = typer.Option(None, help="train, test or all"),
+                 as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")):
+    """List the catalog's categories, their splits and parameter ranges."""
+    from stableplace.objects.catalog import describe
+    entries = describe(split)
+    if as_json:
+        _print_json({"categories": entries})
+        return
+    for e in entries:
+        flags = ", ".join(e["splits"]) + (" (held out of training)" if e["held_out"] else "")
+        typer.echo(f"{e['name']:<24} {e['title']:<28} {flags}")
+
+
+@objects_app.command("make")
+def objects_make(category: str = typer.Argument(..., help="Catalog category, e.g. t_nut."),
+                 seed: int = typer.Option(0, help="Instance seed."),
+                 split: str = typer.Option("train", help="Parameter ranges: train or test."),
+                 out: Path = typer.Option(..., "-o", "--out", help="OBJ, STL or PLY file.")):
+    """Make one catalog part and write its mesh (metres)."""
+    from stableplace.objects.catalog import make_part
+    from stableplace.objects.meshio import save_mesh
+    part = make_part(category, seed, split)
+    save_mesh(part, out)
+    typer.echo(f"{part.name}: {len(part.mesh.faces)} faces, extent {part.extent * 1000:.1f} mm,"
+               f" mass {part.mass * 1000:.1f} g -> {out}")
+
+
+# -- dataset ------------------------------------------------------------------------------
+def _split_list(text: Optional[str]) -> Optional[list[str]]:
+    return [t.strip() for t in text.split(",") if t.strip()] if text else None
+
+
+@dataset_app.command("build")
+def dataset_build(
+        out: Path = typer.Option(..., "-o", "--out", help="Dataset folder (created)."),
+        split: str = typer.Option("train", help="Catalog split: train, test or all."),
+        categories: Optional[str] = typer.Option(None, help="Comma-separated categories."),
+        objects_per_category: int = typer.Option(11, help="Catalog instances per category."),
+        meshes: Optional[list[Path]] = typer.Option(
+            None, help="Mesh/URDF files or category folders instead of the catalog."),
+        scale: float = typer.Option(1.0, help="Scale applied to --meshes (0.001 for mm)."),
+        drops: int = typer.Option(1000, help="Random drops per object (paper: 1000)."),
+        placements: int = typer.Option(200, help="Touching placements per object for D."),
+        seed: int = typer.Option(0, help="Simulation seed."),
+        workers: int = typer.Option(1, help="Worker processes."),
+        overwrite: bool = typer.Option(False, help="Rebuild finished objects."),
+        quiet: bool = typer.Option(False, help="No progress bar.")):
+    """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
+    from stableplace.dataset.build import Recipe, build_dataset, catalog_specs, object_specs
+    if drops < 1 or placements < 0 or workers < 1 or objects_per_category < 1:
+        raise StableplaceError("--drops, --workers and --objects-per-category must be "
+                               "positive and --placements not negative")
+    if meshes:
+        from stableplace.objects.meshio import load_objects
+        specs = object_specs(load_objects(list(meshes), scale=scale))
+    else:
+        specs = catalog_specs(split, objects_per_category, _split_list(categories))
+    recipe = Recipe(drops=drops, placements=placements, seed=seed)
+    manifest = build_dataset(out, specs, recipe, workers=workers, overwrite=overwrite,
+                             show_progress=not quiet)
+    typer.echo(f"{len(manifest['objects'])} objects in {out}")
+
+
+@dataset_app.command("info")
+def dataset_info(path: Path = typer.Argument(..., help="Dataset folder or object .h5 file."),
+                 as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")):
+    """Summarise a dataset: objects, drops and placement types."""
+    from stableplace.dataset.storage import object_files, read_object, summarize
+    entries = [summarize(read_object(p), p) for p in object_files(path)]
+    if as_json:
+        _print_json({"path": str(path), "objects": entries})
+        return
+    for e in entries:
+        freqs = " ".join(f"{t['frequency']:.2f}" for t in e["types"])
+        typer.echo(f"{e['name']:<32} {e['category']:<22} {e['split']:<6} drops {e['drops']:>5}"
+                   f"  types {len(e['types']):>2}: {freqs}")
+    typer.echo(f"{len(entries)} objects")
+
+
+# -- demo ---------------------------------------------------------------------------------
+@app.command("demo")
+def demo(out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Output folder."),
+         object_: str = typer.Option("t_nut", "--object", help="Catalog category or mesh file."),
+         seed: int = typer.Option(0, help="Seed."),
+         drops: int = typer.Option(1000, help="Random drops.")):
+    """The main job on the bundled default: ground truth of a catalog part, with pictures."""
+    from stableplace.demo import run_demo
+    summary = run_demo(out, object_, seed=seed, drops=drops)
+    typer.echo(summary)
+
+
+def main() -> None:
+    try:
+        app()
+    except StableplaceError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("interrupted; finished work is kept, rerun to resume", err=True)
+        sys.exit(130)

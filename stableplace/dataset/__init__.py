@@ -1,0 +1,1 @@
+"""Ground truth: drop datasets, placement types, HDF5 storage, dataset building."""

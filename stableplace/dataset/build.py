@@ -1,0 +1,198 @@
+"""Building a ground-truth dataset: drops, placement types and touching placements per object.
+
+Objects are independent: each has its own seed, derived from the build seed and its name,
+and its own PyBullet world, so the result does not depend on the number of workers or the
+order in which they finish. Finished objects are skipped on a rerun.
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from stableplace import __version__
+from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, ObjectRecord, object_path,
+                                         read_object, stored_recipe, summarize,
+                                         write_json_atomic, write_object)
+from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
+from stableplace.errors import DatasetError
+from stableplace.geometry.rotations import matrix_to_quat
+from stableplace.objects.rigid import RigidObject
+from stableplace.sim.drops import DropConfig, drop_object
+from stableplace.sim.placements import sample_touching_placements
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Everything that determines an object's ground truth besides the object itself."""
+
+    drops: int = 1000
+    placements: int = 200
+    seed: int = 0
+    bandwidth: float | str = DEFAULT_BANDWIDTH
+    drop: DropConfig = field(default_factory=DropConfig)
+
+    def to_dict(self) -> dict:
+        return {"format_version": FORMAT_VERSION, **asdict(self)}
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """What to build: a catalog part (made in the worker) or an already loaded object."""
+
+    name: str
+    category: str
+    split: str
+    catalog_seed: int | None = None
+    obj: RigidObject | None = None
+
+    def load(self) -> RigidObject:
+        if self.obj is not None:
+            return self.obj
+        from stableplace.objects.catalog import make_part
+        return make_part(self.category, self.catalog_seed, self.split)
+
+
+def catalog_specs(split: str, objects_per_category: int,
+                  categories: list[str] | None = None) -> list[ObjectSpec]:
+    from stableplace.objects.catalog import catalog_entries, part_name
+    return [ObjectSpec(part_name(cat, sp, seed), cat, sp, catalog_seed=seed)
+            for cat, sp, seed in catalog_entries(split, objects_per_category, categories)]
+
+
+def object_specs(objects: list[RigidObject]) -> list[ObjectSpec]:
+    return [ObjectSpec(o.name, o.category, o.split, obj=o) for o in objects]
+
+
+def object_seed(build_seed: int, name: str) -> np.random.SeedSequence:
+    """Seed of one object: independent of worker count and order (stable across runs)."""
+    return np.random.SeedSequence([build_seed, zlib.crc32(name.encode())])
+
+
+def build_record(obj: RigidObject, recipe: Recipe, progress=None) -> ObjectRecord:
+    """Simulate the ground truth of one object (paper Sec. IV-A)."""
+    drop_rng, type_rng, placement_rng = (
+        np.random.default_rng(s) for s in object_seed(recipe.seed, obj.name).spawn(3))
+    drops = drop_object(obj, recipe.drops, drop_rng, recipe.drop, progress=progress)
+    types, drop_type = placement_types(
+        obj, drops.stable_rotation, drops.stable_position, drops.contact_points,
+        drops.settled, type_rng, recipe.bandwidth)
+    resting = drops.stable_rotation[drop_type >= 0]
+    placements = sample_touching_placements(
+        obj, recipe.placements, resting, placement_rng, recipe.drop.physics, recipe.drop.rest)
+    down = [t.down for t in types]
+    return ObjectRecord(
+        obj=obj, seed=recipe.seed, recipe=recipe.to_dict(),
+        drops={
+            "start_position": drops.start_position,
+            "start_quat": matrix_to_quat(drops.start_rotation),
+            "stable_position": drops.stable_position,
+            "stable_quat": matrix_to_quat(drops.stable_rotation),
+            "midair_position": drops.midair_position,
+            "midair_quat": matrix_to_quat(drops.midair_rotation),
+            "contact_points": drops.contact_points,
+            "contact_kind": drops.contact_kind.astype(np.int8),
+            "settled": drops.settled.astype(bool),
+            "sim_time": drops.sim_time,
+            "type": drop_type.astype(np.int32),
+        },
+        types={
+            "frequency": np.array([t.frequency for t in types]),
+            "position": np.array([t.position for t in types]).reshape(-1, 3),
+            "quat": matrix_to_quat(np.array([t.rotation for t in types]).reshape(-1, 3, 3))
+            .reshape(-1, 4),
+            "contact_points": np.array([t.contact_points for t in types]).reshape(-1, 3, 3),
+            "down": np.concatenate(down) if down else np.empty((0, 3)),
+            "down_type": np.concatenate([np.full(len(d), k) for k, d in enumerate(down)])
+            .astype(np.int32) if down else np.empty(0, dtype=np.int32),
+        },
+        placements={
+            "position": placements["position"],
+            "quat": matrix_to_quat(placements["rotation"]).reshape(-1, 4),
+            "stable": placements["stable"].astype(bool),
+            "angle_change": placements["angle_change"],
+            "height_change": placements["height_change"],
+            "origin": placements["origin"].astype(np.int8),
+        },
+    )
+
+
+def _build_one(spec: ObjectSpec, recipe: Recipe, root: Path) -> dict:
+    record = build_record(spec.load(), recipe)
+    path = object_path(root, spec.name)
+    write_object(path, record)
+    return summarize(record, path)
+
+
+def plan_build(root: Path, specs: list[ObjectSpec], recipe: Recipe, overwrite: bool
+               ) -> tuple[list[ObjectSpec], list[ObjectSpec]]:
+    """Split specs into (to build, already done). A finished object of another recipe is
+    an error unless ``overwrite``: mixing recipes in one dataset would go unnoticed."""
+    names = [s.name for s in specs]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise DatasetError(f"duplicate object names: {', '.join(duplicates[:5])}")
+    todo, done = [], []
+    wanted = json.loads(json.dumps(recipe.to_dict()))
+    for spec in specs:
+        found = stored_recipe(object_path(root, spec.name))
+        if found is None or overwrite:
+            todo.append(spec)
+        elif found == wanted:
+            done.append(spec)
+        else:
+            raise DatasetError(
+                f"{object_path(root, spec.name)} was built with another recipe "
+                "(drops, seed or simulation settings); use --overwrite or another folder")
+    return todo, done
+
+
+def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe, workers: int = 1,
+                  overwrite: bool = False, show_progress: bool = True) -> dict:
+    """Build (or finish building) a dataset folder and return its manifest.
+
+    The manifest is rewritten after every finished object, so it always lists exactly the
+    complete object files, whenever the build is interrupted.
+    """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    todo, done = plan_build(root, specs, recipe, overwrite)
+    entries = {s.name: summarize(read_object(object_path(root, s.name)),
+                                 object_path(root, s.name)) for s in done}
+    order = [s.name for s in specs]
+
+    def save_manifest() -> dict:
+        manifest = {"format_version": FORMAT_VERSION, "stableplace": __version__,
+                    "recipe": recipe.to_dict(),
+                    "objects": [entries[n] for n in order if n in entries]}
+        write_json_atomic(root / MANIFEST, manifest)
+        return manifest
+
+    save_manifest()
+    bar = tqdm(total=len(specs), initial=len(done), unit="object", disable=not show_progress,
+               desc="dataset")
+    try:
+        if workers <= 1:
+            for spec in todo:
+                entries[spec.name] = _build_one(spec, recipe, root)
+                save_manifest()
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                running = {pool.submit(_build_one, spec, recipe, root) for spec in todo}
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        summary = future.result()
+                        entries[summary["name"]] = summary
+                        save_manifest()
+                        bar.update(1)
+    finally:
+        bar.close()
+    return save_manifest()

@@ -1,0 +1,191 @@
+"""One HDF5 file per object, written atomically, plus a JSON manifest per dataset folder.
+
+Layout of ``<dataset>/objects/<name>.h5`` (format version 1)::
+
+    attrs        name, category, split, source, params (JSON), density, mass, com, inertia,
+                 mass_from_hull, seed, recipe (JSON), format_version, complete
+    mesh/        vertices (V, 3) m, faces (F, 3)
+    drops/       start_/stable_/midair_ position (N, 3) and quat (N, 4, xyzw),
+                 contact_points (N, 3, 3) object frame, contact_kind (N,), settled (N,),
+                 sim_time (N,) s, type (N,) placement type or −1
+    types/       frequency (T,), position (T, 3), quat (T, 4), contact_points (T, 3, 3),
+                 down (K, 3) with down_type (K,): the merged cluster directions of each type
+    placements/  position (P, 3), quat (P, 4), stable (P,), angle_change (P,) rad,
+                 height_change (P,) m, origin (P,): 0 random orientation, 1 perturbed stable
+
+A file is written under a temporary name and renamed when complete, so a killed build
+never leaves a half-written object behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import trimesh
+
+from stableplace.errors import DatasetError
+from stableplace.geometry.rotations import quat_to_matrix
+from stableplace.objects.rigid import RigidObject
+
+FORMAT_VERSION = 1
+OBJECTS_DIR = "objects"
+MANIFEST = "manifest.json"
+
+
+def safe_name(name: str) -> str:
+    """File name for an object name (folder imports use ``category/stem``)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "__", name)
+
+
+def object_path(root: Path, name: str) -> Path:
+    return Path(root) / OBJECTS_DIR / f"{safe_name(name)}.h5"
+
+
+@dataclass
+class ObjectRecord:
+    """Everything stored for one object, as NumPy arrays (see the module docstring)."""
+
+    obj: RigidObject
+    seed: int
+    recipe: dict
+    drops: dict[str, np.ndarray]
+    types: dict[str, np.ndarray]
+    placements: dict[str, np.ndarray]
+
+    @property
+    def drop_count(self) -> int:
+        return int(len(self.drops["settled"]))
+
+    @property
+    def type_count(self) -> int:
+        return int(len(self.types["frequency"]))
+
+    def type_summary(self) -> list[dict]:
+        """JSON-able summary of the types: id, frequency, down directions."""
+        down, owner = self.types["down"], self.types["down_type"]
+        return [{"id": k, "frequency": round(float(f), 6),
+                 "down": np.round(down[owner == k], 6).tolist()}
+                for k, f in enumerate(self.types["frequency"])]
+
+    def type_rotation(self, type_id: int) -> np.ndarray:
+        return quat_to_matrix(self.types["quat"][type_id])
+
+
+def _write_group(group: h5py.Group, arrays: dict[str, np.ndarray]) -> None:
+    for key in sorted(arrays):
+        group.create_dataset(key, data=np.asarray(arrays[key]))
+
+
+def write_object(path: Path, record: ObjectRecord) -> None:
+    """Write ``record`` to ``path`` atomically (temporary file in the same folder, rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    obj = record.obj
+    try:
+        with h5py.File(tmp_name, "w", track_order=True) as f:
+            attrs = {
+                "format_version": FORMAT_VERSION, "name": obj.name, "category": obj.category,
+                "split": obj.split, "source": obj.source,
+                "params": json.dumps(obj.params, sort_keys=True), "density": obj.density,
+                "mass": obj.mass, "com": obj.com, "inertia": obj.inertia,
+                "mass_from_hull": obj.mass_from_hull, "seed": record.seed,
+                "recipe": json.dumps(record.recipe, sort_keys=True),
+            }
+            for key, value in attrs.items():
+                f.attrs[key] = value
+            _write_group(f.create_group("mesh"), {
+                "vertices": np.asarray(obj.mesh.vertices, dtype=np.float64),
+                "faces": np.asarray(obj.mesh.faces, dtype=np.int64)})
+            _write_group(f.create_group("drops"), record.drops)
+            _write_group(f.create_group("types"), record.types)
+            _write_group(f.create_group("placements"), record.placements)
+            f.attrs["complete"] = True
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+
+
+def read_object(path: Path) -> ObjectRecord:
+    """Read one object file; a missing, corrupt or foreign file raises :class:`DatasetError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such dataset file")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format_version") != FORMAT_VERSION or not f.attrs.get("complete"):
+                raise DatasetError(f"{path}: not a complete stableplace object file "
+                                   f"(format version {FORMAT_VERSION})")
+            a = f.attrs
+            mesh = trimesh.Trimesh(f["mesh/vertices"][()], f["mesh/faces"][()], process=False)
+            obj = RigidObject(
+                name=str(a["name"]), category=str(a["category"]), mesh=mesh,
+                split=str(a["split"]), params=json.loads(a["params"]), source=str(a["source"]),
+                density=float(a["density"]), mass_from_hull=bool(a["mass_from_hull"]))
+            groups = {g: {k: f[g][k][()] for k in f[g]} for g in ("drops", "types", "placements")}
+            return ObjectRecord(obj=obj, seed=int(a["seed"]), recipe=json.loads(a["recipe"]),
+                                **groups)
+    except DatasetError:
+        raise
+    except (OSError, KeyError, ValueError) as exc:
+        raise DatasetError(f"{path}: unreadable dataset file ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())})") from None
+
+
+def stored_recipe(path: Path) -> dict | None:
+    """The recipe of a complete object file, or None if the file is missing or incomplete."""
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format_version") == FORMAT_VERSION and f.attrs.get("complete"):
+                return json.loads(f.attrs["recipe"])
+    except (OSError, KeyError, ValueError):
+        return None
+    return None
+
+
+def object_files(root: Path) -> list[Path]:
+    root = Path(root)
+    if root.is_file():
+        return [root]
+    if not root.is_dir():
+        raise DatasetError(f"{root}: no such dataset folder")
+    return sorted((root / OBJECTS_DIR).glob("*.h5"))
+
+
+def summarize(record: ObjectRecord, path: Path) -> dict:
+    """Manifest entry of one object."""
+    return {
+        "name": record.obj.name, "category": record.obj.category, "split": record.obj.split,
+        "file": str(path.name), "drops": record.drop_count,
+        "settled": int(np.sum(record.drops["settled"])),
+        "placements": int(len(record.placements["stable"])),
+        "types": record.type_summary(),
+    }
+
+
+def write_json_atomic(path: Path, data) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1)
+        f.write("\n")
+    os.replace(tmp_name, path)
+
+
+def write_manifest(root: Path, recipe: dict) -> dict:
+    """Rebuild ``manifest.json`` from the complete object files of a dataset folder."""
+    root = Path(root)
+    entries = [summarize(read_object(p), p) for p in object_files(root)]
+    manifest = {"format_version": FORMAT_VERSION, "recipe": recipe, "objects": entries}
+    write_json_atomic(root / MANIFEST, manifest)
+    return manifest

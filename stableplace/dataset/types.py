@@ -1,0 +1,210 @@
+"""Placement types: stable poses grouped up to a yaw about world z and a shift in xy.
+
+Two steps (paper Sec. IV-A, DESIGN §1):
+
+1. MeanShift over the object-frame gravity directions u = Rᵀ·(0, 0, −1) of the resting
+   poses. u is exactly what a yaw and an xy shift leave unchanged.
+2. Symmetry merge: clusters whose *placed shapes* coincide up to a yaw and an xy shift
+   are one type. Without it a cylinder lying on its side, whose u sweeps a great circle,
+   would split into a ring of clusters, and the six side faces of a hexagonal nut into six.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+from sklearn.cluster import MeanShift, estimate_bandwidth
+
+from stableplace.geometry.rotations import gravity_direction, rotation_about_z
+from stableplace.objects.rigid import RigidObject
+
+#: Default MeanShift bandwidth on unit vectors (chord length, about 8.6°).
+DEFAULT_BANDWIDTH = 0.15
+#: Shapes whose mean two-way surface distance is below this share of the object's extent
+#: (plus the sampling floor) are the same placed shape.
+SHAPE_TOLERANCE = 0.02
+#: A cluster with fewer members than this share of the drops (and at least 2) is noise.
+MIN_CLUSTER_SHARE = 0.005
+
+
+@dataclass
+class PlacementType:
+    """One placement type of an object.
+
+    Attributes:
+        id: 0 for the most frequent type, then by decreasing frequency.
+        frequency: share of the settled drops that ended in this type.
+        down: (K, 3) gravity directions (object frame) of the K clusters merged into it.
+        rotation, position: a representative resting pose (a real drop's).
+        contact_points: (3, 3) support points of that pose, object frame.
+        members: indices of the drops of this type.
+    """
+
+    id: int
+    frequency: float
+    down: np.ndarray
+    rotation: np.ndarray
+    position: np.ndarray
+    contact_points: np.ndarray
+    members: np.ndarray = field(repr=False)
+
+
+@dataclass
+class ShapeComparer:
+    """Compares placed shapes of one object by surface samples (a sparse and a dense one)."""
+
+    obj: RigidObject
+    rng: np.random.Generator
+    sparse_count: int = 768
+    dense_count: int = 6144
+
+    def __post_init__(self):
+        self.sparse = self.obj.surface_points(self.sparse_count, self.rng)
+        self.dense = self.obj.surface_points(self.dense_count, self.rng)
+        spacing = np.sqrt(self.obj.mesh.area / self.dense_count)
+        self.tolerance = SHAPE_TOLERANCE * self.obj.extent + spacing
+
+    def signature(self, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
+        """Sparse and dense samples of the placed shape, centre of mass over the xy origin,
+        lowest point on z = 0, plus a KD-tree of the dense one."""
+        dense = self.dense @ rotation.T
+        com = rotation @ self.obj.com
+        shift = np.array([com[0], com[1], dense[:, 2].min()])
+        dense -= shift
+        sparse = self.sparse @ rotation.T - shift
+        return sparse, dense, cKDTree(dense)
+
+    def same(self, a, b) -> bool:
+        """Whether placed shapes ``a`` and ``b`` (signatures) coincide up to a yaw."""
+        sparse_a, dense_a, tree_a = a
+        sparse_b, dense_b, tree_b = b
+        height = np.quantile(dense_a[:, 2], [0.25, 0.5, 0.75, 1.0])
+        height_b = np.quantile(dense_b[:, 2], [0.25, 0.5, 0.75, 1.0])
+        if np.max(np.abs(height - height_b)) > 2 * self.tolerance:
+            return False
+        return _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b) < self.tolerance
+
+
+def _two_way_distance(sparse_a, tree_a, sparse_b, tree_b, yaw: float) -> float:
+    """Mean two-way surface distance between shape a turned by ``yaw`` and shape b."""
+    turn = rotation_about_z(yaw)
+    a_to_b = tree_b.query(sparse_a @ turn.T)[0].mean()
+    b_to_a = tree_a.query(sparse_b @ turn)[0].mean()
+    return 0.5 * (a_to_b + b_to_a)
+
+
+def _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b) -> float:
+    """Coarse-to-fine search of the yaw that best aligns two placed shapes."""
+    coarse = np.deg2rad(np.arange(0.0, 360.0, 10.0))
+    distances = [_two_way_distance(sparse_a, tree_a, sparse_b, tree_b, y) for y in coarse]
+    best = coarse[int(np.argmin(distances))]
+    fine = best + np.deg2rad(np.arange(-6.0, 6.5, 1.0))
+    return min(_two_way_distance(sparse_a, tree_a, sparse_b, tree_b, y) for y in fine)
+
+
+def merge_symmetric(comparer: ShapeComparer, rotations: list[np.ndarray]) -> list[int]:
+    """Group representative rotations whose placed shapes coincide; returns a group per item."""
+    signatures = [comparer.signature(r) for r in rotations]
+    parent = list(range(len(rotations)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(len(rotations)):
+        for j in range(i):
+            if root(i) != root(j) and comparer.same(signatures[i], signatures[j]):
+                parent[root(i)] = root(j)
+    roots = [root(i) for i in range(len(rotations))]
+    order = {r: k for k, r in enumerate(dict.fromkeys(roots))}
+    return [order[r] for r in roots]
+
+
+def cluster_directions(down: np.ndarray, bandwidth: float | str = DEFAULT_BANDWIDTH
+                       ) -> np.ndarray:
+    """MeanShift labels of unit vectors; ``bandwidth="auto"`` lets sklearn estimate it."""
+    if len(down) == 1:
+        return np.zeros(1, dtype=int)
+    if bandwidth == "auto":
+        bandwidth = float(np.clip(estimate_bandwidth(down, quantile=0.1, random_state=0),
+                                  0.05, 0.5))
+    return MeanShift(bandwidth=float(bandwidth), bin_seeding=True).fit(down).labels_
+
+
+def placement_types(obj: RigidObject, rotations: np.ndarray, positions: np.ndarray,
+                    contact_points: np.ndarray, valid: np.ndarray,
+                    rng: np.random.Generator,
+                    bandwidth: float | str = DEFAULT_BANDWIDTH
+                    ) -> tuple[list[PlacementType], np.ndarray]:
+    """Placement types of an object's resting poses.
+
+    Args:
+        rotations, positions, contact_points: per drop, as in ``DropRecords``.
+        valid: per drop, whether it settled (others get type −1).
+
+    Returns:
+        The types by decreasing frequency, and the type of each drop (−1 for drops that
+        did not settle or fell into a cluster too rare to count, see ``MIN_CLUSTER_SHARE``).
+    """
+    count = len(rotations)
+    drop_type = np.full(count, -1, dtype=int)
+    index = np.flatnonzero(valid)
+    if len(index) == 0:
+        return [], drop_type
+    down = gravity_direction(rotations[index])
+    labels = cluster_directions(down, bandwidth)
+    min_members = max(2, int(np.ceil(MIN_CLUSTER_SHARE * len(index))))
+    clusters = [c for c in np.unique(labels) if np.sum(labels == c) >= min_members]
+    if not clusters:
+        clusters = list(np.unique(labels))
+    centres, medoids = [], []
+    for c in clusters:
+        members = index[labels == c]
+        centre = down[labels == c].mean(axis=0)
+        centre /= np.linalg.norm(centre)
+        centres.append(centre)
+        medoids.append(members[np.argmax(down[labels == c] @ centre)])
+    groups = merge_symmetric(ShapeComparer(obj, rng), [rotations[m] for m in medoids])
+    types = []
+    for g in range(max(groups) + 1):
+        in_group = [k for k, grp in enumerate(groups) if grp == g]
+        members = np.concatenate([index[labels == clusters[k]] for k in in_group])
+        biggest = max(in_group, key=lambda k: np.sum(labels == clusters[k]))
+        rep = medoids[biggest]
+        types.append(PlacementType(
+            id=-1, frequency=len(members) / len(index),
+            down=np.stack([centres[k] for k in in_group]),
+            rotation=rotations[rep], position=positions[rep],
+            contact_points=contact_points[rep], members=np.sort(members)))
+    types.sort(key=lambda t: (-t.frequency, t.members[0]))
+    for new_id, placement_type in enumerate(types):
+        placement_type.id = new_id
+        drop_type[placement_type.members] = new_id
+    return types, drop_type
+
+
+def quasi_static_types(obj: RigidObject, rng: np.random.Generator,
+                       min_probability: float = 0.01) -> list[tuple[np.ndarray, float]]:
+    """Independent cross-check: trimesh's quasi-static stable poses, merged like drop types.
+
+    Returns:
+        (down directions (K, 3), total probability) per type, most probable first.
+    """
+    transforms, probabilities = trimesh.poses.compute_stable_poses(
+        obj.mesh, center_mass=obj.com, n_samples=1)
+    keep = probabilities >= min_probability
+    transforms, probabilities = transforms[keep], probabilities[keep]
+    rotations = [t[:3, :3] for t in transforms]
+    groups = merge_symmetric(ShapeComparer(obj, rng), rotations)
+    result = []
+    for g in range(max(groups) + 1 if groups else 0):
+        members = [k for k, grp in enumerate(groups) if grp == g]
+        down = gravity_direction(np.stack([rotations[k] for k in members]))
+        result.append((down, float(probabilities[members].sum())))
+    result.sort(key=lambda item: -item[1])
+    return result

@@ -1,0 +1,1 @@
+"""Rotations, planes and point-cloud utilities."""

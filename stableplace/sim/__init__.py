@@ -1,0 +1,1 @@
+"""PyBullet simulation: the world wrapper, random drops, and the stability check."""

@@ -1,0 +1,73 @@
+"""Rest detection in simulated time."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from stableplace.geometry.rotations import geodesic_distance
+from stableplace.sim.world import Body, World
+
+
+@dataclass(frozen=True)
+class RestConfig:
+    """When a simulated object counts as at rest.
+
+    Over the last ``hold_time`` seconds the object's mean speeds must stay below both
+    thresholds and its pose must have moved less than threshold × ``hold_time``. Averages
+    over a window rather than instantaneous speeds, because a part standing on a finely
+    tessellated face shows solver spikes of a few cm/s that never die out but move it by
+    nothing. Rest is only accepted after ``min_time``; the paper's drops run at least
+    10 s, which the windowed test makes unnecessary (docs/dataset.md).
+    """
+
+    linear_threshold: float = 0.005   # m/s
+    angular_threshold: float = 0.05   # rad/s
+    hold_time: float = 0.25           # s
+    min_time: float = 0.5             # s
+    max_time: float = 8.0             # s
+    check_every: int = 4              # steps between checks
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def settle(world: World, body: Body, rest: RestConfig, on_step=None) -> tuple[bool, float]:
+    """Step ``world`` until ``body`` rests or ``rest.max_time`` passes.
+
+    Args:
+        on_step: optional callback ``f(world, body)`` called after every checked block of
+            steps (drops use it to remember the last airborne pose).
+
+    Returns:
+        (settled, simulated seconds).
+    """
+    start = world.sim_time
+    window: deque = deque()
+    while world.sim_time - start < rest.max_time:
+        world.step(rest.check_every)
+        if on_step is not None:
+            on_step(world, body)
+        now = world.sim_time - start
+        rotation, _ = world.pose(body)
+        window.append((now, *world.speed(body), world.com_position(body), rotation))
+        while window and now - window[0][0] > rest.hold_time + 1e-9:
+            window.popleft()
+        covered = now - window[0][0] >= rest.hold_time - 2 * rest.check_every * world.physics.timestep
+        if now >= rest.min_time and covered and _calm(window, rest):
+            return True, now
+    return False, world.sim_time - start
+
+
+def _calm(window: deque, rest: RestConfig) -> bool:
+    linear = np.mean([sample[1] for sample in window])
+    angular = np.mean([sample[2] for sample in window])
+    if linear >= rest.linear_threshold or angular >= rest.angular_threshold:
+        return False
+    first, last = window[0], window[-1]
+    moved = np.linalg.norm(last[3] - first[3])
+    turned = float(geodesic_distance(last[4], first[4]))
+    return (moved < rest.linear_threshold * rest.hold_time
+            and turned < rest.angular_threshold * rest.hold_time)

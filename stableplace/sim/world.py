@@ -1,0 +1,189 @@
+"""A small wrapper around one PyBullet client: a table plane and rigid objects on it.
+
+Each :class:`World` owns its own DIRECT (or GUI) client, so several worlds can live in one
+process and nothing depends on PyBullet's module-level default client. Poses go in and
+come out in the *object* frame of :class:`~stableplace.objects.rigid.RigidObject`;
+PyBullet itself tracks the centre-of-mass frame, and the conversion lives here only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import contextlib
+import os
+import sys
+
+import numpy as np
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence what PyBullet's C code prints on file descriptor 1 (it would spoil --json)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+with _quiet_stdout():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+from scipy.spatial.transform import Rotation
+
+from stableplace.geometry.rotations import matrix_to_quat, pose_matrix
+from stableplace.objects.rigid import RigidObject
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Physical parameters shared by drops, stability checks and regrasping.
+
+    The defaults model small steel parts on a wooden table. Rolling friction stands in
+    for the deformation of real contacts; without it a cylinder on its side never stops.
+    """
+
+    timestep: float = 1.0 / 480.0
+    solver_iterations: int = 50
+    gravity: float = 9.81
+    lateral_friction: float = 0.5
+    rolling_friction: float = 2e-4
+    spinning_friction: float = 2e-4
+    restitution: float = 0.05
+    linear_damping: float = 0.04
+    angular_damping: float = 0.04
+    #: Bullet's default margin (about 1 mm here) lifts resting parts visibly off the table
+    #: and, with 1/240 s steps, lets small hexagonal nuts jitter forever; 0.1 mm and
+    #: 1/480 s steps fix both (docs/dataset.md).
+    collision_margin: float = 1e-4
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Body:
+    """An object loaded in a world: its PyBullet id and its centre-of-mass frame."""
+
+    uid: int
+    obj: RigidObject
+    com_in_object: np.ndarray  # 4×4 pose of the COM (principal-axes) frame in the object frame
+    object_in_com: np.ndarray  # its inverse
+
+
+def _principal_frame(obj: RigidObject) -> tuple[np.ndarray, np.ndarray]:
+    """Principal axes (right-handed) and principal moments of the object's inertia."""
+    moments, axes = np.linalg.eigh(obj.inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] = -axes[:, 0]
+    return axes, np.maximum(moments, 1e-12)
+
+
+class World:
+    """A table (the plane z = 0) and rigid objects, in its own PyBullet client."""
+
+    def __init__(self, physics: PhysicsConfig | None = None, gui: bool = False):
+        self.physics = physics or PhysicsConfig()
+        with _quiet_stdout():
+            self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self.client.setPhysicsEngineParameter(
+            fixedTimeStep=self.physics.timestep,
+            numSolverIterations=self.physics.solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
+        self.client.setGravity(0.0, 0.0, -self.physics.gravity)
+        plane_shape = self.client.createCollisionShape(pybullet.GEOM_PLANE)
+        self.plane = self.client.createMultiBody(0.0, plane_shape)
+        self._apply_surface(self.plane)
+        self.sim_time = 0.0
+
+    # -- lifetime ---------------------------------------------------------------------
+    def close(self) -> None:
+        if self.client is not None:
+            self.client.disconnect()
+            self.client = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- bodies -----------------------------------------------------------------------
+    def _apply_surface(self, uid: int) -> None:
+        p = self.physics
+        self.client.changeDynamics(
+            uid, -1, lateralFriction=p.lateral_friction, rollingFriction=p.rolling_friction,
+            spinningFriction=p.spinning_friction, restitution=p.restitution,
+            linearDamping=p.linear_damping, angularDamping=p.angular_damping,
+            collisionMargin=p.collision_margin)
+
+    def add_object(self, obj: RigidObject) -> Body:
+        """Load ``obj`` with its convex hull as collision shape and its mesh's mass properties.
+
+        The hull is exact for contact with a plane; centre of mass and inertia come from the
+        real (non-convex) mesh, which PyBullet cannot compute by itself.
+        """
+        axes, moments = _principal_frame(obj)
+        com_in_object = pose_matrix(axes, obj.com)
+        shape = self.client.createCollisionShape(
+            pybullet.GEOM_MESH, vertices=obj.hull.vertices.tolist())
+        uid = self.client.createMultiBody(
+            baseMass=obj.mass,
+            baseCollisionShapeIndex=shape,
+            baseInertialFramePosition=obj.com.tolist(),
+            baseInertialFrameOrientation=matrix_to_quat(axes).tolist(),
+            basePosition=[0.0, 0.0, 1.0],
+        )
+        self.client.changeDynamics(uid, -1, localInertiaDiagonal=moments.tolist())
+        self._apply_surface(uid)
+        return Body(uid, obj, com_in_object, np.linalg.inv(com_in_object))
+
+    def remove(self, body: Body) -> None:
+        self.client.removeBody(body.uid)
+
+    # -- state ------------------------------------------------------------------------
+    def set_pose(self, body: Body, rotation: np.ndarray, position: np.ndarray) -> None:
+        """Place the object frame at (rotation, position) and zero its velocity."""
+        com_pose = pose_matrix(rotation, position) @ body.com_in_object
+        self.client.resetBasePositionAndOrientation(
+            body.uid, com_pose[:3, 3].tolist(), matrix_to_quat(com_pose[:3, :3]).tolist())
+        self.client.resetBaseVelocity(body.uid, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+    def pose(self, body: Body) -> tuple[np.ndarray, np.ndarray]:
+        """(rotation, position) of the object frame in the world."""
+        position, quat = self.client.getBasePositionAndOrientation(body.uid)
+        com_pose = pose_matrix(Rotation.from_quat(quat).as_matrix(), position)
+        object_pose = com_pose @ body.object_in_com
+        return object_pose[:3, :3], object_pose[:3, 3]
+
+    def com_position(self, body: Body) -> np.ndarray:
+        return np.asarray(self.client.getBasePositionAndOrientation(body.uid)[0])
+
+    def speed(self, body: Body) -> tuple[float, float]:
+        """Linear speed of the centre of mass (m/s) and angular speed (rad/s)."""
+        linear, angular = self.client.getBaseVelocity(body.uid)
+        return float(np.linalg.norm(linear)), float(np.linalg.norm(angular))
+
+    def touches_table(self, body: Body) -> bool:
+        return len(self.client.getContactPoints(body.uid, self.plane)) > 0
+
+    def step(self, count: int = 1) -> None:
+        for _ in range(count):
+            self.client.stepSimulation()
+        self.sim_time += count * self.physics.timestep
+
+
+def lowest_point_height(obj: RigidObject, rotation: np.ndarray) -> float:
+    """Height of the lowest hull vertex above the object origin for a given rotation."""
+    return float(np.min(obj.hull.vertices @ np.asarray(rotation).T, axis=0)[2])
+
+
+def resting_position(obj: RigidObject, rotation: np.ndarray, xy=(0.0, 0.0),
+                     clearance: float = 0.0) -> np.ndarray:
+    """Object-frame origin that puts the rotated object's lowest point at z = clearance."""
+    return np.array([xy[0], xy[1], clearance - lowest_point_height(obj, rotation)])
