@@ -17,7 +17,8 @@ import numpy as np
 from tqdm import tqdm
 
 from stableplace import __version__
-from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, ObjectRecord, object_path,
+from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, OBJECTS_DIR, ObjectRecord,
+                                         object_path,
                                          read_object, stored_recipe, summarize,
                                          write_json_atomic, write_object)
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
@@ -153,6 +154,12 @@ def plan_build(root: Path, specs: list[ObjectSpec], recipe: Recipe, overwrite: b
     return todo, done
 
 
+def remove_stale_temporaries(root: Path) -> None:
+    """Delete temporary files a killed build left behind (one build per folder at a time)."""
+    for stale in (Path(root) / OBJECTS_DIR).glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+
+
 def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe, workers: int = 1,
                   overwrite: bool = False, show_progress: bool = True) -> dict:
     """Build (or finish building) a dataset folder and return its manifest.
@@ -162,6 +169,7 @@ def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe, workers: 
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(root)
     todo, done = plan_build(root, specs, recipe, overwrite)
     entries = {s.name: summarize(read_object(object_path(root, s.name)),
                                  object_path(root, s.name)) for s in done}

@@ -11,8 +11,9 @@ from stableplace.objects.rigid import RigidObject
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.world import Body, PhysicsConfig, World, resting_position
 
-#: Hull vertices closer to the table than this count as touching it.
-CONTACT_TOLERANCE = 1e-3
+#: Hull vertices closer to the table than this count as touching it: a few times the
+#: collision margin, well below the facet sag of a finely tessellated cylinder.
+CONTACT_TOLERANCE = 3e-4
 
 
 @dataclass(frozen=True)

@@ -17,20 +17,24 @@ import sys
 import numpy as np
 
 @contextlib.contextmanager
-def _quiet_stdout():
-    """Silence what PyBullet's C code prints on file descriptor 1 (it would spoil --json)."""
+def _quiet_output(descriptors=(1, 2)):
+    """Silence what PyBullet's C code prints on stdout and stderr (its build time, argv[0]):
+    it would spoil --json output and one-line error messages."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in descriptors]
     with open(os.devnull, "w") as devnull:
-        os.dup2(devnull.fileno(), 1)
+        for fd in descriptors:
+            os.dup2(devnull.fileno(), fd)
         try:
             yield
         finally:
-            os.dup2(saved, 1)
-            os.close(saved)
+            for fd, copy in zip(descriptors, saved):
+                os.dup2(copy, fd)
+                os.close(copy)
 
 
-with _quiet_stdout():
+with _quiet_output():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
@@ -88,7 +92,7 @@ class World:
 
     def __init__(self, physics: PhysicsConfig | None = None, gui: bool = False):
         self.physics = physics or PhysicsConfig()
-        with _quiet_stdout():
+        with _quiet_output():
             self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.client.setPhysicsEngineParameter(
             fixedTimeStep=self.physics.timestep,

@@ -1,0 +1,3 @@
+from stableplace.cli import main
+
+main()

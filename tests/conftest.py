@@ -1,0 +1,43 @@
+"""Shared fixtures: simple solids with known placement types, dropped once per session."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from stableplace.objects.rigid import RigidObject, prepare_mesh
+from stableplace.sim.drops import drop_object
+
+
+def solid(name: str, mesh: trimesh.Trimesh) -> RigidObject:
+    mesh, _ = prepare_mesh(mesh, name, allow_hull_fallback=False)
+    return RigidObject(name, "test-solid", mesh)
+
+
+def hex_nut_mesh(across_corners=0.02, height=0.008, hole=0.0085) -> trimesh.Trimesh:
+    prism = trimesh.creation.cylinder(radius=across_corners / 2, height=height, sections=6)
+    bore = trimesh.creation.cylinder(radius=hole / 2, height=height * 2, sections=32)
+    return trimesh.boolean.difference([prism, bore], engine="manifold")
+
+
+SOLIDS = {
+    # Three different side lengths: three types (each face pair is one type by symmetry).
+    "box": lambda: trimesh.creation.box((0.02, 0.03, 0.05)),
+    # 30 mm diameter, 40 mm long: on an end or on the side.
+    "cylinder": lambda: trimesh.creation.cylinder(radius=0.015, height=0.04, sections=32),
+    # On a flat face or on one of the six side faces.
+    "hex_nut": hex_nut_mesh,
+}
+EXPECTED_TYPES = {"box": 3, "cylinder": 2, "hex_nut": 2}
+DROPS = 250
+
+
+@pytest.fixture(scope="session")
+def solids() -> dict[str, RigidObject]:
+    return {name: solid(name, make()) for name, make in SOLIDS.items()}
+
+
+@pytest.fixture(scope="session")
+def dropped(solids):
+    """Drop records of each simple solid (seeded), shared by the physics tests."""
+    return {name: drop_object(obj, DROPS, np.random.default_rng(7))
+            for name, obj in solids.items()}

@@ -1,0 +1,155 @@
+"""Dataset building end to end through the CLI: meshes, info, resume, determinism."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import trimesh
+
+from stableplace.dataset.storage import object_files, read_object
+
+CLI = [sys.executable, "-m", "stableplace"]
+
+
+def run_cli(*args, check=True):
+    result = subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+@pytest.fixture(scope="module")
+def mesh_folder(tmp_path_factory):
+    """A folder laid out as category/file with OBJ meshes in metres."""
+    root = tmp_path_factory.mktemp("meshes")
+    (root / "blocks").mkdir()
+    (root / "rods").mkdir()
+    trimesh.creation.box((0.02, 0.03, 0.05)).export(root / "blocks" / "brick.obj")
+    trimesh.creation.box((0.03, 0.03, 0.012)).export(root / "blocks" / "tile.obj")
+    trimesh.creation.cylinder(radius=0.006, height=0.05, sections=24).export(
+        root / "rods" / "rod.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.01, sections=6).export(
+        root / "rods" / "hexdisc.obj")
+    return root
+
+
+def h5_contents(path: Path) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        out.update({f"@{k}": f.attrs[k] for k in f.attrs})
+        f.visititems(lambda name, node: out.__setitem__(name, node[()])
+                     if isinstance(node, h5py.Dataset) else None)
+    return out
+
+
+def test_build_from_mesh_folder_and_info_json(mesh_folder, tmp_path):
+    out = tmp_path / "ds"
+    run_cli("dataset", "build", "--meshes", mesh_folder, "--drops", 120, "--placements", 10,
+            "-o", out, "--quiet")
+    info = json.loads(run_cli("dataset", "info", out, "--json").stdout)
+    by_name = {o["name"]: o for o in info["objects"]}
+    assert set(by_name) == {"blocks/brick", "blocks/tile", "rods/rod", "rods/hexdisc"}
+    assert by_name["rods/rod"]["category"] == "rods"
+    for entry in info["objects"]:
+        assert entry["drops"] == 120 and entry["split"] == "custom"
+        for t in entry["types"]:
+            assert {"id", "frequency", "down"} <= set(t)
+            assert np.allclose(np.linalg.norm(t["down"], axis=1), 1.0, atol=1e-3)
+    # A 20 x 30 x 50 mm brick has three types, a square tile two, a hex disc two.
+    assert len(by_name["blocks/brick"]["types"]) == 3
+    assert len(by_name["blocks/tile"]["types"]) == 2
+    assert len(by_name["rods/hexdisc"]["types"]) == 2
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [o["name"] for o in manifest["objects"]] == [o["name"] for o in info["objects"]]
+
+
+def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
+    for name in ("a", "b"):
+        run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
+                "--placements", 6, "--seed", 3, "-o", tmp_path / name, "--quiet",
+                "--workers", 1 if name == "a" else 2)
+    files_a, files_b = object_files(tmp_path / "a"), object_files(tmp_path / "b")
+    assert [f.name for f in files_a] == [f.name for f in files_b] and files_a
+    for fa, fb in zip(files_a, files_b):
+        a, b = h5_contents(fa), h5_contents(fb)
+        assert a.keys() == b.keys()
+        for key in a:
+            assert np.array_equal(a[key], b[key]), key
+    # A different seed gives different drops.
+    run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
+            "--placements", 6, "--seed", 4, "-o", tmp_path / "c", "--quiet")
+    c = h5_contents(object_files(tmp_path / "c")[0])
+    assert not np.array_equal(c["drops/stable_quat"],
+                              h5_contents(files_a[0])["drops/stable_quat"])
+
+
+def test_killed_build_loses_no_finished_object(mesh_folder, tmp_path):
+    out = tmp_path / "ds"
+    args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "150",
+            "--placements", "10", "-o", str(out), "--quiet"]
+    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "objects").glob("*.h5"))) < 1:
+        time.sleep(0.05)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
+    assert 1 <= len(finished) < 4
+    for path in (out / "objects").glob("*.h5"):
+        read_object(path)  # every final-named file is complete
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert len(manifest["objects"]) <= len(finished)
+    run_cli(*args[3:])
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
+    assert len(after) == 4
+    assert all(after[name] == mtime for name, mtime in finished.items())
+    assert not list((out / "objects").glob(".*.tmp"))
+    assert len(json.loads((out / "manifest.json").read_text())["objects"]) == 4
+
+
+def test_rebuild_with_another_recipe_is_refused(mesh_folder, tmp_path):
+    out = tmp_path / "ds"
+    base = ["dataset", "build", "--meshes", mesh_folder / "blocks" / "tile.obj",
+            "--placements", 4, "-o", out, "--quiet"]
+    run_cli(*base, "--drops", 30)
+    refused = run_cli(*base, "--drops", 31, check=False)
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("error:") and refused.stderr.count("\n") == 1
+
+
+def _write_bad_inputs(tmp_path: Path) -> dict[str, list]:
+    mm_box = tmp_path / "mm_box.obj"
+    trimesh.creation.box((20.0, 30.0, 50.0)).export(mm_box)
+    empty = tmp_path / "empty.obj"
+    empty.write_text("")
+    text = tmp_path / "notes.stl"
+    text.write_text("these are my notes, not a mesh\n")
+    return {
+        "missing file": ["dataset", "build", "--meshes", tmp_path / "nope.obj"],
+        "millimetre mesh": ["dataset", "build", "--meshes", mm_box],
+        "empty mesh": ["dataset", "build", "--meshes", empty],
+        "text file as mesh": ["dataset", "build", "--meshes", text],
+        "unknown category": ["dataset", "build", "--categories", "flux_capacitor"],
+        "unknown category to make": ["objects", "make", "flux_capacitor", "-o",
+                                     tmp_path / "x.obj"],
+        "missing dataset": ["dataset", "info", tmp_path / "nowhere"],
+        "corrupt dataset file": ["dataset", "info", text],
+    }
+
+
+def test_bad_inputs_give_one_line_errors(tmp_path):
+    for label, args in _write_bad_inputs(tmp_path).items():
+        out_args = ["-o", tmp_path / "out"] if args[1] == "build" else []
+        result = run_cli(*args, *out_args, check=False)
+        assert result.returncode == 2, label
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:"), (label, result.stderr)
+        assert not (tmp_path / "out" / "objects").exists() or not list(
+            (tmp_path / "out" / "objects").glob("*.h5")), label
