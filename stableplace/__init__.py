@@ -8,5 +8,13 @@ placement types, HDF5 storage).
 from stableplace.errors import StableplaceError
 from stableplace.objects.rigid import RigidObject
 
-__all__ = ["RigidObject", "StableplaceError"]
+__all__ = ["RigidObject", "StableplaceError", "observe"]
+
+
+def __getattr__(name):
+    # Lazy, so that `import stableplace` does not start PyBullet or load meshes.
+    if name == "observe":
+        from stableplace.observation import observe
+        return observe
+    raise AttributeError(f"module 'stableplace' has no attribute {name!r}")
 __version__ = "0.1.0"

@@ -72,21 +72,23 @@ def dataset_build(
         scale: float = typer.Option(1.0, help="Scale applied to --meshes (0.001 for mm)."),
         drops: int = typer.Option(1000, help="Random drops per object (paper: 1000)."),
         placements: int = typer.Option(200, help="Touching placements per object for D."),
+        observations: int = typer.Option(4, help="Observed clouds per object, in stable "
+                                                 "initial placements cycling through types."),
         seed: int = typer.Option(0, help="Simulation seed."),
         workers: int = typer.Option(1, help="Worker processes."),
         overwrite: bool = typer.Option(False, help="Rebuild finished objects."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
     from stableplace.dataset.build import Recipe, build_dataset, catalog_specs, object_specs
-    if drops < 1 or placements < 0 or workers < 1 or objects_per_category < 1:
+    if drops < 1 or min(placements, observations) < 0 or min(workers, objects_per_category) < 1:
         raise StableplaceError("--drops, --workers and --objects-per-category must be "
-                               "positive and --placements not negative")
+                               "positive, --placements and --observations not negative")
     if meshes:
         from stableplace.objects.meshio import load_objects
         specs = object_specs(load_objects(list(meshes), scale=scale))
     else:
         specs = catalog_specs(split, objects_per_category, _split_list(categories))
-    recipe = Recipe(drops=drops, placements=placements, seed=seed)
+    recipe = Recipe(drops=drops, placements=placements, observations=observations, seed=seed)
     manifest = build_dataset(out, specs, recipe, workers=workers, overwrite=overwrite,
                              show_progress=not quiet)
     typer.echo(f"{len(manifest['objects'])} objects in {out}")
@@ -103,9 +105,33 @@ def dataset_info(path: Path = typer.Argument(..., help="Dataset folder or object
         return
     for e in entries:
         freqs = " ".join(f"{t['frequency']:.2f}" for t in e["types"])
+        points = sum(o["points"] for o in e["observations"])
         typer.echo(f"{e['name']:<32} {e['category']:<22} {e['split']:<6} drops {e['drops']:>5}"
+                   f"  observations {len(e['observations'])} ({points} points)"
                    f"  types {len(e['types']):>2}: {freqs}")
     typer.echo(f"{len(entries)} objects")
+
+
+# -- observe ------------------------------------------------------------------------------
+@app.command("observe")
+def observe_command(
+        source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF file."),
+        out: Path = typer.Option(..., "-o", "--out", help="Cloud file: .ply, .pcd, .npy, .xyz"),
+        placement: str = typer.Option("initial", help="'initial' or a placement type id."),
+        views: int = typer.Option(6, help="Depth cameras around and above the object."),
+        noise: bool = typer.Option(False, help="Apply the depth-noise model."),
+        seed: int = typer.Option(0, help="Seed of placement, cameras and noise."),
+        scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres).")):
+    """Observe an object resting on the table with simulated depth cameras."""
+    from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, write_cloud
+    from stableplace.observation import observe
+    if out.suffix.lower() not in CLOUD_SUFFIXES:
+        raise StableplaceError(f"{out}: unsupported cloud format; use one of "
+                               f"{', '.join(CLOUD_SUFFIXES)}")
+    cloud, rotation, position = observe(source, placement, views=views, noise=noise,
+                                        seed=seed, scale=scale)
+    write_cloud(cloud, out)
+    typer.echo(f"{len(cloud)} points from {views} views -> {out}")
 
 
 # -- demo ---------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, drops: int = 1000
     """
     out = Path(out)
     obj = _load(object_, seed)
-    record = build_record(obj, Recipe(drops=drops, placements=50, seed=seed))
+    record = build_record(obj, Recipe(drops=drops, placements=50, observations=1, seed=seed))
     path = object_path(out, obj.name)
     write_object(path, record)
     summary = summarize(record, path)

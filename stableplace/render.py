@@ -28,16 +28,19 @@ def render_placement(obj: RigidObject, rotation: np.ndarray, position: np.ndarra
     colours = np.outer(shade, [0.55, 0.62, 0.75])
 
     fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
-    ax = fig.add_subplot(projection="3d")
+    # Draw in insertion order: table first, object over it (depth sorting across the two
+    # collections puts the table in front of the part).
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
     centre = vertices.mean(axis=0)
-    half = 0.65 * np.ptp(vertices, axis=0).max()
+    half = 0.6 * np.ptp(vertices, axis=0).max()
     table = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half * 1.1 + centre[:2]
-    ax.add_collection3d(Poly3DCollection([np.c_[table, np.zeros(4)]],
+    ax.add_collection3d(Poly3DCollection([np.c_[table, np.zeros(4)]], zorder=0,
                                          facecolor=(0.85, 0.78, 0.65), edgecolor="none"))
-    ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolor="none"))
+    ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolor="none",
+                                         zorder=1))
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(0.0, 2 * half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
     ax.set_box_aspect((1, 1, 1))
     ax.view_init(elev=22, azim=-60)
     ax.set_axis_off()

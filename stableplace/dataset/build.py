@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from tqdm import tqdm
 
 from stableplace import __version__
@@ -23,10 +24,12 @@ from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, OBJECTS_DIR, 
                                          write_json_atomic, write_object)
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
 from stableplace.errors import DatasetError
-from stableplace.geometry.rotations import matrix_to_quat
+from stableplace.geometry.rotations import matrix_to_quat, rotation_about_z
 from stableplace.objects.rigid import RigidObject
 from stableplace.sim.drops import DropConfig, drop_object
+from stableplace.sim.observe import ObservationConfig, observe_placement
 from stableplace.sim.placements import sample_touching_placements
+from stableplace.sim.world import resting_position
 
 
 @dataclass(frozen=True)
@@ -35,9 +38,12 @@ class Recipe:
 
     drops: int = 1000
     placements: int = 200
+    observations: int = 4
+    surface_points: int = 2048
     seed: int = 0
     bandwidth: float | str = DEFAULT_BANDWIDTH
     drop: DropConfig = field(default_factory=DropConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
 
     def to_dict(self) -> dict:
         return {"format_version": FORMAT_VERSION, **asdict(self)}
@@ -78,8 +84,8 @@ def object_seed(build_seed: int, name: str) -> np.random.SeedSequence:
 
 def build_record(obj: RigidObject, recipe: Recipe, progress=None) -> ObjectRecord:
     """Simulate the ground truth of one object (paper Sec. IV-A)."""
-    drop_rng, type_rng, placement_rng = (
-        np.random.default_rng(s) for s in object_seed(recipe.seed, obj.name).spawn(3))
+    drop_rng, type_rng, placement_rng, observation_rng, surface_rng = (
+        np.random.default_rng(s) for s in object_seed(recipe.seed, obj.name).spawn(5))
     drops = drop_object(obj, recipe.drops, drop_rng, recipe.drop, progress=progress)
     types, drop_type = placement_types(
         obj, drops.stable_rotation, drops.stable_position, drops.contact_points,
@@ -87,6 +93,9 @@ def build_record(obj: RigidObject, recipe: Recipe, progress=None) -> ObjectRecor
     resting = drops.stable_rotation[drop_type >= 0]
     placements = sample_touching_placements(
         obj, recipe.placements, resting, placement_rng, recipe.drop.physics, recipe.drop.rest)
+    observations = observe_initial_placements(
+        obj, drops, drop_type, recipe.observations, recipe.observation, observation_rng,
+        recipe.drop.physics)
     down = [t.down for t in types]
     return ObjectRecord(
         obj=obj, seed=recipe.seed, recipe=recipe.to_dict(),
@@ -121,7 +130,53 @@ def build_record(obj: RigidObject, recipe: Recipe, progress=None) -> ObjectRecor
             "height_change": placements["height_change"],
             "origin": placements["origin"].astype(np.int8),
         },
+        observations=observations,
+        surface=surface_sample(obj, recipe.surface_points, surface_rng),
     )
+
+
+def observe_initial_placements(obj: RigidObject, drops, drop_type: np.ndarray, count: int,
+                               config: ObservationConfig, rng: np.random.Generator,
+                               physics=None) -> dict[str, np.ndarray]:
+    """Observed clouds of ``obj`` in ``count`` stable initial placements.
+
+    The placements cycle through the types, most frequent first, so that every type is an
+    initial placement when ``count`` allows; each is a real drop's resting orientation of
+    that type with a random yaw, moved to x = y = 0. Clouds of different sizes are stored
+    one after another, ``offsets`` marking where each starts.
+    """
+    type_ids = np.unique(drop_type[drop_type >= 0])
+    clouds, rotations, positions, chosen_types, chosen_drops = [], [], [], [], []
+    for k in range(count if len(type_ids) else 0):
+        type_id = type_ids[k % len(type_ids)]
+        drop = int(rng.choice(np.flatnonzero(drop_type == type_id)))
+        rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ drops.stable_rotation[drop]
+        position = resting_position(obj, rotation)
+        clouds.append(observe_placement(obj, rotation, position, config, rng, physics))
+        rotations.append(rotation)
+        positions.append(position)
+        chosen_types.append(type_id)
+        chosen_drops.append(drop)
+    sizes = [len(c) for c in clouds]
+    return {
+        "points": np.concatenate([c.points for c in clouds]).astype(np.float32)
+        if clouds else np.empty((0, 3), np.float32),
+        "normals": np.concatenate([c.normals for c in clouds]).astype(np.float32)
+        if clouds else np.empty((0, 3), np.float32),
+        "offsets": np.r_[0, np.cumsum(sizes)].astype(np.int64),
+        "quat": matrix_to_quat(np.array(rotations).reshape(-1, 3, 3)).reshape(-1, 4),
+        "position": np.array(positions).reshape(-1, 3),
+        "type": np.array(chosen_types, dtype=np.int32),
+        "drop": np.array(chosen_drops, dtype=np.int32),
+    }
+
+
+def surface_sample(obj: RigidObject, count: int, rng: np.random.Generator
+                   ) -> dict[str, np.ndarray]:
+    """Points and normals spread uniformly over the whole surface (object frame)."""
+    points, faces = trimesh.sample.sample_surface(obj.mesh, count, seed=rng)
+    return {"points": np.asarray(points, dtype=np.float32),
+            "normals": np.asarray(obj.mesh.face_normals[faces], dtype=np.float32)}
 
 
 def _build_one(spec: ObjectSpec, recipe: Recipe, root: Path) -> dict:

@@ -1,6 +1,6 @@
 """One HDF5 file per object, written atomically, plus a JSON manifest per dataset folder.
 
-Layout of ``<dataset>/objects/<name>.h5`` (format version 1)::
+Layout of ``<dataset>/objects/<name>.h5`` (format version 2)::
 
     attrs        name, category, split, source, params (JSON), density, mass, com, inertia,
                  mass_from_hull, seed, recipe (JSON), format_version, complete
@@ -12,6 +12,11 @@ Layout of ``<dataset>/objects/<name>.h5`` (format version 1)::
                  down (K, 3) with down_type (K,): the merged cluster directions of each type
     placements/  position (P, 3), quat (P, 4), stable (P,), angle_change (P,) rad,
                  height_change (P,) m, origin (P,): 0 random orientation, 1 perturbed stable
+    observations/ fused camera clouds of the object in K stable initial placements:
+                 points (ΣN, 3) and normals (ΣN, 3) float32, world frame, cloud k is rows
+                 offsets[k]:offsets[k+1]; quat (K, 4) and position (K, 3) the object pose
+                 observed; type (K,) its placement type; drop (K,) the drop it came from
+    surface/     points (S, 3), normals (S, 3): uniform sample of the whole surface, object frame
 
 A file is written under a temporary name and renamed when complete, so a killed build
 never leaves a half-written object behind.
@@ -31,11 +36,13 @@ import numpy as np
 import trimesh
 
 from stableplace.errors import DatasetError
+from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.rotations import quat_to_matrix
 from stableplace.objects.rigid import RigidObject
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 OBJECTS_DIR = "objects"
+GROUPS = ("drops", "types", "placements", "observations", "surface")
 MANIFEST = "manifest.json"
 
 
@@ -58,6 +65,20 @@ class ObjectRecord:
     drops: dict[str, np.ndarray]
     types: dict[str, np.ndarray]
     placements: dict[str, np.ndarray]
+    observations: dict[str, np.ndarray]
+    surface: dict[str, np.ndarray]
+
+    @property
+    def observation_count(self) -> int:
+        return int(len(self.observations["type"]))
+
+    def observation(self, index: int) -> tuple[PointCloud, np.ndarray, np.ndarray]:
+        """Observed cloud ``index`` (world frame) and the object pose (rotation, position)."""
+        start, stop = self.observations["offsets"][index:index + 2]
+        cloud = PointCloud(self.observations["points"][start:stop].astype(np.float64),
+                           self.observations["normals"][start:stop].astype(np.float64))
+        return (cloud, quat_to_matrix(self.observations["quat"][index]),
+                self.observations["position"][index])
 
     @property
     def drop_count(self) -> int:
@@ -105,9 +126,8 @@ def write_object(path: Path, record: ObjectRecord) -> None:
             _write_group(f.create_group("mesh"), {
                 "vertices": np.asarray(obj.mesh.vertices, dtype=np.float64),
                 "faces": np.asarray(obj.mesh.faces, dtype=np.int64)})
-            _write_group(f.create_group("drops"), record.drops)
-            _write_group(f.create_group("types"), record.types)
-            _write_group(f.create_group("placements"), record.placements)
+            for group in GROUPS:
+                _write_group(f.create_group(group), getattr(record, group))
             f.attrs["complete"] = True
         os.replace(tmp_name, path)
     except BaseException:
@@ -131,7 +151,7 @@ def read_object(path: Path) -> ObjectRecord:
                 name=str(a["name"]), category=str(a["category"]), mesh=mesh,
                 split=str(a["split"]), params=json.loads(a["params"]), source=str(a["source"]),
                 density=float(a["density"]), mass_from_hull=bool(a["mass_from_hull"]))
-            groups = {g: {k: f[g][k][()] for k in f[g]} for g in ("drops", "types", "placements")}
+            groups = {g: {k: f[g][k][()] for k in f[g]} for g in GROUPS}
             return ObjectRecord(obj=obj, seed=int(a["seed"]), recipe=json.loads(a["recipe"]),
                                 **groups)
     except DatasetError:
@@ -168,6 +188,9 @@ def summarize(record: ObjectRecord, path: Path) -> dict:
         "file": str(path.name), "drops": record.drop_count,
         "settled": int(np.sum(record.drops["settled"])),
         "placements": int(len(record.placements["stable"])),
+        "observations": [{"type": int(t), "points": int(b - a)} for t, a, b in zip(
+            record.observations["type"], record.observations["offsets"][:-1],
+            record.observations["offsets"][1:])],
         "types": record.type_summary(),
     }
 

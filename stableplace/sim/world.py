@@ -126,19 +126,29 @@ class World:
             linearDamping=p.linear_damping, angularDamping=p.angular_damping,
             collisionMargin=p.collision_margin)
 
-    def add_object(self, obj: RigidObject) -> Body:
+    def add_object(self, obj: RigidObject, visual: bool = False) -> Body:
         """Load ``obj`` with its convex hull as collision shape and its mesh's mass properties.
 
         The hull is exact for contact with a plane; centre of mass and inertia come from the
         real (non-convex) mesh, which PyBullet cannot compute by itself.
+
+        Args:
+            visual: also give it the real mesh as visual shape, which simulated cameras
+                need (they would otherwise see the hull).
         """
         axes, moments = _principal_frame(obj)
         com_in_object = pose_matrix(axes, obj.com)
         shape = self.client.createCollisionShape(
             pybullet.GEOM_MESH, vertices=obj.hull.vertices.tolist())
+        visual_shape = -1
+        if visual:
+            visual_shape = self.client.createVisualShape(
+                pybullet.GEOM_MESH, vertices=obj.mesh.vertices.tolist(),
+                indices=obj.mesh.faces.ravel().tolist(), rgbaColor=[0.6, 0.65, 0.75, 1.0])
         uid = self.client.createMultiBody(
             baseMass=obj.mass,
             baseCollisionShapeIndex=shape,
+            baseVisualShapeIndex=visual_shape,
             baseInertialFramePosition=obj.com.tolist(),
             baseInertialFrameOrientation=matrix_to_quat(axes).tolist(),
             basePosition=[0.0, 0.0, 1.0],

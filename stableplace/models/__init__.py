@@ -1,0 +1,1 @@
+"""Neural networks of the three stages: PointNet++ building blocks, generator, refiner, discriminator, losses."""

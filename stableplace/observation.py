@@ -1,0 +1,89 @@
+"""``stableplace.observe``: the point cloud a robot would see of an object on the table."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from stableplace.errors import StableplaceError
+from stableplace.geometry.pointcloud import PointCloud
+from stableplace.objects.rigid import RigidObject
+from stableplace.sim.drops import DropConfig, drop_object
+from stableplace.sim.observe import ObservationConfig, observe_placement
+from stableplace.sim.world import resting_position
+
+#: Drops used to find an object's placement types when a type is asked for by id.
+TYPE_DROPS = 300
+
+
+def as_object(source: RigidObject | str | Path, scale: float = 1.0) -> RigidObject:
+    if isinstance(source, RigidObject):
+        return source
+    from stableplace.objects.meshio import load_object
+    return load_object(source, scale=scale)
+
+
+def initial_placement(obj: RigidObject, rng: np.random.Generator
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """A realistic initial placement: where one drop from a random orientation comes to rest.
+
+    The object is then moved back to x = y = 0. Using a drop, rather than the most likely
+    type, gives rare placements their natural share.
+    """
+    records = drop_object(obj, 1, rng, DropConfig())
+    rotation = records.stable_rotation[0]
+    return rotation, resting_position(obj, rotation)
+
+
+def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The representative pose of placement type ``type_id`` (found by ``TYPE_DROPS`` drops)."""
+    from stableplace.dataset.types import placement_types
+    drop_rng, type_rng = (np.random.default_rng(s) for s in
+                          np.random.SeedSequence(int(rng.integers(2**32))).spawn(2))
+    records = drop_object(obj, TYPE_DROPS, drop_rng)
+    types, _ = placement_types(obj, records.stable_rotation, records.stable_position,
+                               records.contact_points, records.settled, type_rng)
+    if not 0 <= type_id < len(types):
+        raise StableplaceError(f"{obj.name} has {len(types)} placement types (0–"
+                               f"{len(types) - 1}); there is no type {type_id}")
+    rotation = types[type_id].rotation
+    return rotation, resting_position(obj, rotation)
+
+
+def observe(source: RigidObject | str | Path, placement: str | int = "initial",
+            views: int = 6, noise: bool = False, seed: int = 0, scale: float = 1.0,
+            config: ObservationConfig | None = None
+            ) -> tuple[PointCloud, np.ndarray, np.ndarray]:
+    """Observe a mesh, URDF or object resting on the table with simulated depth cameras.
+
+    Args:
+        source: a :class:`RigidObject` or a mesh/URDF path (``scale`` applies to it).
+        placement: ``"initial"`` (where a random drop rests) or a placement type id.
+        views: number of depth cameras around and above the object.
+        noise: apply the depth-noise model of :class:`~stableplace.sim.camera.DepthNoise`.
+        seed: seeds the placement, the camera azimuths and the noise.
+
+    Returns:
+        The fused world-frame cloud and the object's pose (rotation, position) it shows.
+    """
+    if views < 1:
+        raise StableplaceError(f"views must be at least 1, got {views}")
+    obj = as_object(source, scale)
+    place_rng, camera_rng = (np.random.default_rng(s)
+                             for s in np.random.SeedSequence(seed).spawn(2))
+    if placement == "initial":
+        rotation, position = initial_placement(obj, place_rng)
+    else:
+        try:
+            type_id = int(placement)
+        except ValueError:
+            raise StableplaceError(f"placement must be 'initial' or a type id, got "
+                                   f"{placement!r}") from None
+        rotation, position = type_placement(obj, type_id, place_rng)
+    base = config or ObservationConfig()
+    config = replace(base, views=views, noise=replace(base.noise, enabled=noise))
+    cloud = observe_placement(obj, rotation, position, config, camera_rng)
+    return cloud, rotation, position
