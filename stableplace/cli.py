@@ -134,6 +134,51 @@ def observe_command(
     typer.echo(f"{len(cloud)} points from {views} views -> {out}")
 
 
+# -- train --------------------------------------------------------------------------------
+@app.command("train")
+def train_command(
+        stage: str = typer.Argument(..., help="generator, refiner or discriminator"),
+        data: Path = typer.Option(..., help="Dataset folder (stableplace dataset build)."),
+        out: Path = typer.Option(..., "-o", "--out", help="Output folder (resumes if it "
+                                                          "holds a checkpoint)."),
+        variant: str = typer.Option("ours", help="generator: ours, cd, l2g, yaw; "
+                                                 "discriminator: ours, pn2"),
+        preset: str = typer.Option("cpu", help="cpu (2 cores, about an hour) or paper (GPU)"),
+        epochs: int = typer.Option(20, help="Epochs."),
+        steps_per_epoch: int = typer.Option(200, help="Optimiser steps per epoch."),
+        batch_size: int = typer.Option(16, help="Samples per step."),
+        points: int = typer.Option(1024, help="Points per input cloud."),
+        learning_rate: float = typer.Option(1e-3, help="Adam learning rate."),
+        checkpoint_every: int = typer.Option(50, help="Steps between checkpoints."),
+        seed: int = typer.Option(0, help="Seed of weights, samples and noise."),
+        device: str = typer.Option("cpu", help="cpu or cuda"),
+        quiet: bool = typer.Option(False, help="No progress bar.")):
+    """Train one stage (or a baseline variant) on a dataset."""
+    from tqdm import tqdm
+
+    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.stages import SampleSizes
+    config = TrainConfig(stage=stage, variant=variant, preset=preset, epochs=epochs,
+                         steps_per_epoch=steps_per_epoch, batch_size=batch_size,
+                         learning_rate=learning_rate, checkpoint_every=checkpoint_every,
+                         seed=seed, device=device, sizes=SampleSizes(points=points))
+    trainer = Trainer(config, data, out)
+    bar = tqdm(total=epochs * steps_per_epoch, initial=0, disable=quiet, unit="step",
+               desc=f"{stage}/{variant}")
+
+    def progress(step, total, loss):
+        bar.n = step
+        bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+        bar.refresh()
+
+    try:
+        result = trainer.run(progress)
+    finally:
+        bar.close()
+    summary = ", ".join(f"{k} {v:.4g}" for k, v in result.items())
+    typer.echo(f"validation: {summary}; weights in {out / 'model.pt'}")
+
+
 # -- demo ---------------------------------------------------------------------------------
 @app.command("demo")
 def demo(out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Output folder."),

@@ -41,3 +41,15 @@ def dropped(solids):
     """Drop records of each simple solid (seeded), shared by the physics tests."""
     return {name: drop_object(obj, DROPS, np.random.default_rng(7))
             for name, obj in solids.items()}
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory, solids):
+    """A two-object dataset (box and hex nut) with observations, for training tests."""
+    from stableplace.dataset.build import Recipe, build_dataset, object_specs
+    root = tmp_path_factory.mktemp("tiny_dataset")
+    objects = [solids["box"], solids["hex_nut"]]
+    build_dataset(root, object_specs(objects),
+                  Recipe(drops=80, placements=24, observations=2, seed=0),
+                  show_progress=False)
+    return root

@@ -12,6 +12,7 @@ from stableplace.models.ops import (
     group_points,
     group_points_naive,
     inverse_distance_weights,
+    pairwise_distance,
     three_interpolate,
     three_interpolate_naive,
     three_nn,
@@ -34,7 +35,7 @@ def seeded(seed: int) -> torch.Generator:
     return torch.Generator().manual_seed(seed)
 
 
-def cloud(generator: torch.Generator, batch=BATCH, points=POINTS, dtype=torch.float64) -> torch.Tensor:
+def cloud(generator: torch.Generator, batch=BATCH, points=POINTS, dtype=torch.float64):
     """Random (B, N, 3) cloud in the unit cube; float64 so that both twins compute alike."""
     return torch.rand(batch, points, 3, generator=generator, dtype=dtype)
 
@@ -114,7 +115,10 @@ def test_fps_invariants(seed):
     for b in range(BATCH):
         assert len(set(picked[b].tolist())) == 32
         random_subset = torch.randperm(POINTS, generator=generator)[:32]
-        assert min_pairwise_distance(xyz[b, picked[b]]) >= min_pairwise_distance(xyz[b, random_subset])
+        fps_spacing = min_pairwise_distance(xyz[b, picked[b]])
+        assert fps_spacing >= min_pairwise_distance(xyz[b, random_subset])
+    everything = farthest_point_sample(xyz, POINTS)
+    assert torch.equal(everything.sort(dim=1).values, torch.arange(POINTS).expand(BATCH, -1))
 
 
 def test_fps_generator_start_is_seeded_and_default_is_deterministic():
@@ -134,9 +138,9 @@ def test_ball_query_within_radius_and_padding():
     new_xyz = xyz[:, :20]
     radius, nsample = 0.15, 8
     idx = ball_query(radius, nsample, xyz, new_xyz)
-    neighbours = torch.gather(xyz, 1, idx.reshape(BATCH, -1, 1).expand(-1, -1, 3)).reshape(BATCH, 20, nsample, 3)
+    neighbours = group_points(xyz, idx)  # (B, 20, K, 3), group_points checked separately
     assert bool(((neighbours - new_xyz[:, :, None]).norm(dim=-1) <= radius + 1e-6).all())
-    inside = (torch.cdist(new_xyz, xyz) <= radius).sum(-1)
+    inside = (pairwise_distance(new_xyz, xyz) <= radius).sum(-1)
     for b in range(BATCH):
         for s in range(20):
             found = min(int(inside[b, s]), nsample)
@@ -180,7 +184,8 @@ def test_module_shapes():
     assert encoder(xyz, features).shape == (3, encoder.out_channels) == (3, 64)
     per_point = PointNet2PerPoint(4, tiny_config())
     assert per_point(xyz, features).shape == (3, 100, per_point.out_channels) == (3, 100, 16)
-    assert PointNet2PerPoint().out_channels == 64 and PointNet2Encoder(0, PointNet2Config.paper()).out_channels == 1024
+    assert PointNet2PerPoint().out_channels == 64
+    assert PointNet2Encoder(0, PointNet2Config.paper()).out_channels == 1024
 
 
 def test_per_point_network_keeps_input_order():
@@ -200,7 +205,8 @@ def test_per_point_network_keeps_input_order():
         feature_propagations=((16,), (16,), (8,)),
     )
     net = PointNet2PerPoint(0, config).eval()  # batch statistics would couple the points
-    order = torch.cat([torch.zeros(1, dtype=torch.long), 1 + torch.randperm(99, generator=generator)])
+    order = torch.cat([torch.zeros(1, dtype=torch.long),
+                       1 + torch.randperm(99, generator=generator)])
     with torch.no_grad():
         out, permuted = net(xyz), net(xyz[:, order])
     torch.testing.assert_close(permuted, out[:, order])
@@ -236,10 +242,12 @@ def sphere_and_box_clouds(generator: torch.Generator, per_class=2, points=64):
 
 
 def test_encoder_overfits_two_shapes():
-    torch.manual_seed(0)  # nn.Module initialisation draws from the global generator
     xyz, labels = sphere_and_box_clouds(seeded(9))
-    encoder = PointNet2Encoder(0, tiny_config())
-    head = nn.Linear(encoder.out_channels, 2)
+    # nn.Module initialisation draws from the global generator: seed it without leaking.
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        encoder = PointNet2Encoder(0, tiny_config())
+        head = nn.Linear(encoder.out_channels, 2)
     optimiser = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=1e-2)
     for _ in range(150):
         loss = nn.functional.cross_entropy(head(encoder(xyz)), labels)
@@ -269,7 +277,9 @@ def test_ops_on_cuda_match_cpu():
     centres = xyz[:, picked[0]]
     idx = ball_query(0.2, 16, xyz, centres)
     assert torch.equal(ball_query(0.2, 16, xyz.to(cuda), centres.to(cuda)).cpu(), idx)
-    torch.testing.assert_close(group_points(features.to(cuda), idx.to(cuda)).cpu(), group_points(features, idx))
+    torch.testing.assert_close(
+        group_points(features.to(cuda), idx.to(cuda)).cpu(), group_points(features, idx)
+    )
     dist, nn_idx = three_nn(xyz, centres)
     dist_cuda, nn_idx_cuda = three_nn(xyz.to(cuda), centres.to(cuda))
     assert torch.equal(nn_idx_cuda.cpu(), nn_idx)

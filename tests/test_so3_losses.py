@@ -216,13 +216,18 @@ def test_geodesic_chamfer_recovers_a_ground_truth_set_by_gradient_descent():
     sixd = torch.nn.Parameter(torch.randn(1, 6, 6))
     optimiser = torch.optim.Adam([sixd], lr=0.05)
     start = chamfer_geodesic_loss(sixd_to_matrix(sixd), gt).item()
-    for _ in range(500):
+    steps_to_tenth = None
+    for step in range(500):
         optimiser.zero_grad()
         loss = chamfer_geodesic_loss(sixd_to_matrix(sixd), gt)
+        if steps_to_tenth is None and loss.item() < 0.1 * start:
+            steps_to_tenth = step
+        if loss.item() < 1e-3 * start:   # stop early: the test must stay fast
+            break
         loss.backward()
         optimiser.step()
-    final = chamfer_geodesic_loss(sixd_to_matrix(sixd), gt).item()
-    assert final < 0.1 * start
+    assert steps_to_tenth is not None and steps_to_tenth < 500
+    # Every ground-truth rotation has a generated one close to it (geodesic, Eq. 1).
     nearest = geodesic_distance(sixd_to_matrix(sixd).detach()[0, :, None], gt[0, None]).min(dim=0).values
     assert torch.all(nearest < math.radians(5.0))
 

@@ -23,9 +23,15 @@ from stableplace.objects.rigid import RigidObject
 
 #: Default MeanShift bandwidth on unit vectors (chord length, about 8.6°).
 DEFAULT_BANDWIDTH = 0.15
-#: Shapes whose mean two-way surface distance is below this share of the object's extent
-#: (plus the sampling floor) are the same placed shape.
-SHAPE_TOLERANCE = 0.02
+#: Two placed shapes are the same when the 90th percentile of their two-way surface
+#: distances is below SPACING_FACTOR × the dense sample spacing + EXTENT_FACTOR × extent.
+#: Measured on catalog parts: identical shapes sit at 0.85 × spacing, distinct faces of a
+#: 10 mm T-nut at ≥ 2.5 × spacing, the 9.7 mm and 7.2 mm faces of a key at 4 × spacing.
+#: (A mean distance, tried first, merged the key's faces: they differ in a thin band only.)
+SPACING_FACTOR = 1.75
+EXTENT_FACTOR = 0.002
+#: Quantile of the surface distances compared (robust to a few sampling outliers).
+DISTANCE_QUANTILE = 0.9
 #: A cluster with fewer members than this share of the drops (and at least 2) is noise.
 MIN_CLUSTER_SHARE = 0.005
 
@@ -65,7 +71,7 @@ class ShapeComparer:
         self.sparse = self.obj.surface_points(self.sparse_count, self.rng)
         self.dense = self.obj.surface_points(self.dense_count, self.rng)
         spacing = np.sqrt(self.obj.mesh.area / self.dense_count)
-        self.tolerance = SHAPE_TOLERANCE * self.obj.extent + spacing
+        self.tolerance = SPACING_FACTOR * spacing + EXTENT_FACTOR * self.obj.extent
 
     def signature(self, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
         """Sparse and dense samples of the placed shape, centre of mass over the xy origin,
@@ -83,26 +89,32 @@ class ShapeComparer:
         sparse_b, dense_b, tree_b = b
         height = np.quantile(dense_a[:, 2], [0.25, 0.5, 0.75, 1.0])
         height_b = np.quantile(dense_b[:, 2], [0.25, 0.5, 0.75, 1.0])
-        if np.max(np.abs(height - height_b)) > 2 * self.tolerance:
+        if np.max(np.abs(height - height_b)) > 1.5 * self.tolerance:
             return False
         return _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b) < self.tolerance
 
 
-def _two_way_distance(sparse_a, tree_a, sparse_b, tree_b, yaw: float) -> float:
-    """Mean two-way surface distance between shape a turned by ``yaw`` and shape b."""
-    turn = rotation_about_z(yaw)
-    a_to_b = tree_b.query(sparse_a @ turn.T)[0].mean()
-    b_to_a = tree_a.query(sparse_b @ turn)[0].mean()
-    return 0.5 * (a_to_b + b_to_a)
+def _yaw_distances(sparse_a, tree_a, sparse_b, tree_b, yaws: np.ndarray) -> np.ndarray:
+    """Two-way surface distance between shape a turned by each yaw and shape b: the larger
+    ``DISTANCE_QUANTILE`` quantile of the two directions. All yaws go to the KD-trees in
+    one query, which is what makes the search cheap."""
+    turns = np.stack([rotation_about_z(y) for y in yaws])                    # (Y, 3, 3)
+    a_turned = np.einsum("yij,nj->yni", turns, sparse_a)
+    b_back = np.einsum("yji,nj->yni", turns, sparse_b)
+    a_to_b = tree_b.query(a_turned.reshape(-1, 3))[0].reshape(len(yaws), -1)
+    b_to_a = tree_a.query(b_back.reshape(-1, 3))[0].reshape(len(yaws), -1)
+    return np.maximum(np.quantile(a_to_b, DISTANCE_QUANTILE, axis=1),
+                      np.quantile(b_to_a, DISTANCE_QUANTILE, axis=1))
 
 
-def _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b) -> float:
-    """Coarse-to-fine search of the yaw that best aligns two placed shapes."""
-    coarse = np.deg2rad(np.arange(0.0, 360.0, 10.0))
-    distances = [_two_way_distance(sparse_a, tree_a, sparse_b, tree_b, y) for y in coarse]
-    best = coarse[int(np.argmin(distances))]
-    fine = best + np.deg2rad(np.arange(-6.0, 6.5, 1.0))
-    return min(_two_way_distance(sparse_a, tree_a, sparse_b, tree_b, y) for y in fine)
+def _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b, coarse_points: int = 256) -> float:
+    """Coarse-to-fine search of the yaw that best aligns two placed shapes: 5° steps on a
+    subset of the points, then 1° steps around the three best coarse yaws on all of them."""
+    coarse = np.deg2rad(np.arange(0.0, 360.0, 5.0))
+    rough = _yaw_distances(sparse_a[:coarse_points], tree_a, sparse_b[:coarse_points],
+                           tree_b, coarse)
+    fine = (coarse[np.argsort(rough)[:3], None] + np.deg2rad(np.arange(-4.0, 4.5, 1.0))).ravel()
+    return float(_yaw_distances(sparse_a, tree_a, sparse_b, tree_b, fine).min())
 
 
 def merge_symmetric(comparer: ShapeComparer, rotations: list[np.ndarray]) -> list[int]:

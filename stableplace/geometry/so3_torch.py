@@ -108,22 +108,23 @@ not print its coefficients. Properties, checked by the tests:
   gradient at identity (arccos has an infinite one);
 * d̃ is strictly decreasing on [−1, 3], hence positive for t < 3 and monotone in the angle,
   so the nearest rotation under d̃ is the nearest under Eq. (1);
-* maximum absolute error over t ∈ [−1, 3]: 0.06647072545886 rad = 3.8085° (GEODESIC_POLY_MAX_ERROR),
-  attained at t = −1 (half turn: d̃ = 176.19° instead of 180°).
+* maximum absolute error over t ∈ [−1, 3]: 0.06647072545886 rad = 3.8085°
+  (:data:`GEODESIC_POLY_MAX_ERROR`), at t = −1 (a half turn: d̃ = 176.19° instead of 180°).
 
-Where the error lives: arccos((t − 1)/2) has square-root singularities at both ends of
-[−1, 3] (the angle θ ≈ sqrt(3 − t) near identity, π − θ ≈ sqrt(t + 1) near a half turn), which
-no polynomial follows. Near identity the factor (t − 3) makes d̃ ≈ 0.787·(3 − t) ≈ 0.787·θ², a
+Where the error lives: arccos((t − 1)/2) has square-root singularities at both ends
+of [−1, 3] (θ ≈ sqrt(3 − t) near identity, π − θ ≈ sqrt(t + 1) near a half turn), which no
+polynomial follows. Near identity the factor (t − 3) makes d̃ ≈ 4.35·(3 − t) ≈ 4.35·θ², a
 quadratic bowl rather than a cone; this is the paper's trade (finite gradient at identity).
-The absolute error is about 0.9° at θ = 1°, 1.7° at 2°, 3.2° at 5°–10°, at most 1.3° for
-θ ∈ [20°, 170°], then grows to 3.8° at 180°. Relative to θ the error is large for small angles
-(d̃ ≈ 0.08° at θ = 1°). A minimax fit would lower the maximum to about 2.6°; plain least squares
-is kept because it is what the paper describes and its optimum is unique and reproducible.
+The absolute error is about 0.9° at θ = 1°, 1.7° at 2°, 3.2° at 5° and at 10° (at most
+3.5°, near 7.4°, for θ < 20°), at most 1.4° for θ ∈ [20°, 170°], then grows to 3.8° at
+180°. Relative to θ the error is large for small angles (d̃ ≈ 0.08° at θ = 1°). A minimax
+fit would lower the maximum to about 2.6°; plain least squares is kept because it is what
+the paper describes and its optimum is unique and reproducible.
 """
 
 GEODESIC_POLY_MAX_ERROR: float = 0.06647072545886434
-"""Maximum over t ∈ [−1, 3] of |d̃(t) − arccos((t − 1)/2)| for :data:`GEODESIC_POLY_COEFFS`, radians
-(3.8085°); see :func:`geodesic_polynomial_max_error`."""
+"""Maximum over t ∈ [−1, 3] of |d̃(t) − arccos((t − 1)/2)| for :data:`GEODESIC_POLY_COEFFS`,
+in radians (3.8085°); see :func:`geodesic_polynomial_max_error`."""
 
 
 def fit_geodesic_polynomial(samples: int = 200001) -> np.ndarray:
@@ -134,7 +135,7 @@ def fit_geodesic_polynomial(samples: int = 200001) -> np.ndarray:
     * Samples are uniform in the rotation angle θ ∈ [0, π] (t = 1 + 2 cos θ), so every angle
       counts equally. In t this is the Chebyshev weight 1/sqrt((3 − t)(t + 1)): it leans on both
       singular ends, which keeps the worst error lower than uniform-in-t samples do (3.8° vs
-      5.9°, at t = −1) while the error stays ≤ 1.3° for θ ∈ [20°, 170°].
+      5.9°, at t = −1) while the error stays ≤ 1.4° for θ ∈ [20°, 170°].
     * For conditioning, q is expanded in Chebyshev polynomials of s = (t − 1)/2 ∈ [−1, 1] and
       only then converted to the power basis in t that Eq. (2) is written in.
 
@@ -163,7 +164,7 @@ def _scaled_power_to_trace_power(coeffs_in_scaled: np.ndarray) -> np.ndarray:
 
 
 def geodesic_polynomial_max_error(coeffs=GEODESIC_POLY_COEFFS, samples: int = 2000001) -> float:
-    """max over a uniform grid of t ∈ [−1, 3] (end points included) of |d̃(t) − arccos((t − 1)/2)|.
+    """max of |d̃(t) − arccos((t − 1)/2)| over a uniform grid of t ∈ [−1, 3], end points included.
 
     float64 NumPy; the maximum of the shipped coefficients sits at the end point t = −1, so the
     grid value is the true maximum.
@@ -192,7 +193,8 @@ def geodesic_polynomial(trace: torch.Tensor, coeffs=GEODESIC_POLY_COEFFS) -> tor
     return (trace - 3.0) * inner
 
 
-def geodesic_polynomial_distance(rotation_a: torch.Tensor, rotation_b: torch.Tensor) -> torch.Tensor:
+def geodesic_polynomial_distance(rotation_a: torch.Tensor,
+                                  rotation_b: torch.Tensor) -> torch.Tensor:
     """d̃_geo(R_a, R_b) of paper Eq. (2) for (..., 3, 3) rotations that broadcast, shape (...)."""
     return geodesic_polynomial(relative_trace(rotation_a, rotation_b))
 
@@ -239,8 +241,8 @@ def shortest_arc_rotation(source: torch.Tensor, target: torch.Tensor) -> torch.T
 
     * c > 0: R = I + [v]× + [v]×²/(1 + c) with v = ŝ × t̂ (Rodrigues without normalising v,
       smooth through the parallel case, where it gives exactly I);
-    * c ≤ 0: R = I + sin θ [n]× + (1 − cos θ)[n]×² with θ = atan2(|v|, c) and n = v/|v| made
-      exactly perpendicular to ŝ first, which keeps R·ŝ = t̂ accurate when v is tiny;
+    * c ≤ 0: R = I + sin θ [n]× + (1 − cos θ)[n]×² with θ = atan2(|v|, c) and n = v/|v|,
+      made exactly perpendicular to ŝ first, which keeps R·ŝ = t̂ accurate when v is tiny;
       antiparallel inputs (|v| within 16 ulps of 0, i.e. rounding noise) use the deterministic
       axis of :func:`perpendicular_axis`, a half turn (the least-angle rotation is not unique
       there), the same as ``rotations.shortest_arc``; R·ŝ then misses t̂ by at most those
@@ -287,7 +289,7 @@ def _far_rotation(source, cross, cosine, identity):
 
 
 def gravity_direction(rotation: torch.Tensor) -> torch.Tensor:
-    """Object-frame gravity direction u = Rᵀ·(0, 0, −1) of (..., 3, 3) rotations, shape (..., 3).
+    """Object-frame gravity direction u = Rᵀ·(0, 0, −1) of (..., 3, 3) rotations, (..., 3).
 
     That is minus the third row of R. It names the placement type (DESIGN §1).
     """
@@ -309,7 +311,8 @@ def yaw_invariant_distance(rotation_a: torch.Tensor, rotation_b: torch.Tensor) -
     return torch.atan2(sine, cosine)
 
 
-def yaw_invariant_cosine_distance(rotation_a: torch.Tensor, rotation_b: torch.Tensor) -> torch.Tensor:
+def yaw_invariant_cosine_distance(rotation_a: torch.Tensor,
+                                  rotation_b: torch.Tensor) -> torch.Tensor:
     """1 − cos of :func:`yaw_invariant_distance`, i.e. 1 − u_a·u_b ∈ [0, 2], shape (...).
 
     Smooth everywhere (gradient zero at equal gravity directions), zero exactly when the two

@@ -63,7 +63,8 @@ def _reduce(per_cloud: torch.Tensor, reduction: str) -> torch.Tensor:
     raise ValueError(f"unknown reduction {reduction!r}; use 'mean', 'sum' or 'none'")
 
 
-def pairwise_relative_trace(rotations_gen: torch.Tensor, rotations_gt: torch.Tensor) -> torch.Tensor:
+def pairwise_relative_trace(rotations_gen: torch.Tensor,
+                            rotations_gt: torch.Tensor) -> torch.Tensor:
     """tr(R_k R_mᵀ) for every pair, (B, K, 3, 3) × (B, M, 3, 3) → (B, K, M)."""
     return torch.einsum("bkij,bmij->bkm", rotations_gen, rotations_gt)
 
@@ -74,7 +75,8 @@ def pairwise_relative_trace(rotations_gen: torch.Tensor, rotations_gt: torch.Ten
 
 
 def chamfer_geodesic_loss(rotations_gen: torch.Tensor, rotations_gt: torch.Tensor,
-                          gt_mask: torch.Tensor | None = None, reduction: str = "mean") -> torch.Tensor:
+                          gt_mask: torch.Tensor | None = None,
+                          reduction: str = "mean") -> torch.Tensor:
     """L_geo of paper Eq. (3): Chamfer over SO(3) with the polynomial distance d̃ of Eq. (2).
 
     Args:
@@ -152,7 +154,10 @@ def chamfer_l2g_loss(rotations_gen: torch.Tensor, rotations_gt: torch.Tensor, po
 
 
 def _mean_squared_cloud_distance(rotations_gen, rotations_gt, centred):
-    """mean_n ‖(R_k − R_m) q_n‖² = tr(R_k S R_kᵀ) + tr(R_m S R_mᵀ) − 2 tr(R_k S R_mᵀ), S = mean q qᵀ."""
+    """mean_n ‖(R_k − R_m) q_n‖², (B, K, M), from the second moment S = mean_n q_n q_nᵀ.
+
+    It equals tr(R_k S R_kᵀ) + tr(R_m S R_mᵀ) − 2 tr(R_k S R_mᵀ).
+    """
     moment = torch.einsum("bni,bnj->bij", centred, centred) / centred.shape[1]
     gen_moment = rotations_gen @ moment[:, None]
     gt_moment = rotations_gt @ moment[:, None]
@@ -233,8 +238,9 @@ def refine_loss(points: torch.Tensor, offsets: torch.Tensor, plane_vector_gt: to
     Args:
         points: (B, N, 3) cloud P_g in the frame where ``plane_vector_gt`` is expressed.
         offsets: (B, N, 3) predicted per-point vectors v_i^d (meant to be v_R − p_i).
-        plane_vector_gt: (B, 3) v_GT, e.g. :func:`stableplace.geometry.planes.plane_vector_from_points`
-            of the three contact points carried into this pose.
+        plane_vector_gt: (B, 3) v_GT, e.g. from
+            :func:`stableplace.geometry.planes.plane_vector_from_points` of the three contact
+            points carried into this pose.
         alpha, beta: weights of the field and variance terms (paper's α, β).
         smooth_l1_beta: Smooth L1 transition point, see :func:`field_loss`.
         reduction: "mean", "sum" or "none" over the B clouds.

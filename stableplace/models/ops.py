@@ -32,25 +32,21 @@ def _check_points(name: str, points: torch.Tensor) -> None:
         raise ValueError(f"{name} must have shape (B, N, 3), got {tuple(points.shape)}")
 
 
-def square_distance(queries: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """Squared Euclidean distances between every query and every point.
+def pairwise_distance(queries: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Euclidean distances between every query and every point.
 
     Args:
         queries: (B, S, 3).
         points: (B, N, 3).
 
     Returns:
-        (B, S, N) tensor, ``out[b, s, n] = |queries[b, s] - points[b, n]|²``.
+        (B, S, N) tensor, ``out[b, s, n] = |queries[b, s] - points[b, n]|``.
     """
-    # Summed coordinate by coordinate rather than as |a|² + |b|² - 2ab: the expansion loses
-    # precision exactly where it matters (points near the ball radius, a fine point lying on
-    # a coarse one), and the per-coordinate sum never holds more than two (B, S, N) arrays,
-    # unlike broadcasting a (B, S, N, 3) difference.
-    distances = queries.new_zeros(queries.shape[0], queries.shape[1], points.shape[1])
-    for axis in range(3):
-        difference = queries[:, :, None, axis] - points[:, None, :, axis]
-        distances.addcmul_(difference, difference)
-    return distances
+    # Computed from coordinate differences, not as |a|² + |b|² - 2ab (cdist's default for
+    # large inputs): the expansion loses precision exactly where it matters, for points near
+    # the ball radius and fine points lying on coarse ones. The direct kernel is fused, so it
+    # allocates only the (B, S, N) result.
+    return torch.cdist(queries, points, compute_mode="donot_use_mm_for_euclid_dist")
 
 
 def gather_points(points: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -80,7 +76,9 @@ def _start_indices(
             start = start.expand(batch)
     start = start.to(device=device, dtype=torch.long)
     if start.shape != (batch,):
-        raise ValueError(f"start_index must be an int or have shape ({batch},), got {tuple(start.shape)}")
+        raise ValueError(
+            f"start_index must be an int or have shape ({batch},), got {tuple(start.shape)}"
+        )
     if bool(((start < 0) | (start >= count)).any()):
         raise ValueError(f"start_index must lie in [0, {count})")
     return start
@@ -157,11 +155,14 @@ def _square_distance_naive(a: list[float], b: list[float]) -> float:
 
 
 @torch.no_grad()
-def ball_query(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor) -> torch.Tensor:
+def ball_query(
+    radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor
+) -> torch.Tensor:
     """Up to ``nsample`` neighbours of each query point within ``radius``.
 
     Args:
-        radius: ball radius; a point belongs if its squared distance is <= radius².
+        radius: ball radius; a point belongs if its distance is <= radius (the original
+            compares squared distances with radius², the same test up to rounding).
         nsample: neighbours per query (K).
         xyz: (B, N, 3) points searched.
         new_xyz: (B, S, 3) query centres.
@@ -178,23 +179,25 @@ def ball_query(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Te
     if nsample < 1:
         raise ValueError(f"nsample must be positive, got {nsample}")
     count = xyz.shape[1]
-    distances = square_distance(new_xyz, xyz)  # (B, S, N)
-    inside = distances <= radius**2
+    distances = pairwise_distance(new_xyz, xyz)  # (B, S, N)
     # Points outside the ball get the sentinel key N, so the k smallest keys are the first k
-    # inside points in index order. int32 keys halve the memory of this (B, S, N) array.
+    # inside points in index order. int32 keys halve the memory of this (B, S, N) array, and
+    # counting the hits among the k found (not over N) avoids an int64 (B, S, N) temporary.
     order = torch.arange(count, dtype=torch.int32, device=xyz.device)
-    keys = torch.where(inside, order, torch.full_like(order, count))
+    keys = torch.where(distances <= radius, order, torch.full_like(order, count))
     found = keys.topk(min(nsample, count), dim=-1, largest=False, sorted=True).values.long()
     if nsample > count:
-        found = torch.cat([found, found[..., :1].expand(-1, -1, nsample - count)], dim=-1)
-    inside_count = inside.sum(-1, keepdim=True)  # (B, S, 1)
-    slot = torch.arange(nsample, device=xyz.device)
-    padded = torch.where(slot < inside_count, found, found[..., :1])
+        sentinels = found.new_full((*found.shape[:2], nsample - count), count)
+        found = torch.cat([found, sentinels], dim=-1)
+    hit = found < count  # a prefix of each row, since keys come sorted
+    padded = torch.where(hit, found, found[..., :1])
     nearest = distances.argmin(-1, keepdim=True)  # (B, S, 1)
-    return torch.where(inside_count > 0, padded, nearest.expand_as(padded))
+    return torch.where(hit[..., :1], padded, nearest.expand_as(padded))
 
 
-def ball_query_naive(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor) -> torch.Tensor:
+def ball_query_naive(
+    radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor
+) -> torch.Tensor:
     """Loop version of :func:`ball_query` (tests only); float64 arithmetic."""
     result = []
     for cloud, centres in zip(xyz.tolist(), new_xyz.tolist()):
@@ -245,13 +248,13 @@ def three_nn(unknown: torch.Tensor, known: torch.Tensor) -> tuple[torch.Tensor, 
     """
     _check_points("unknown", unknown)
     _check_points("known", known)
-    distances = square_distance(unknown, known)
-    nearest_sq, idx = distances.topk(min(_NEIGHBOURS, known.shape[1]), dim=-1, largest=False, sorted=True)
+    distances = pairwise_distance(unknown, known)
+    dist, idx = distances.topk(min(_NEIGHBOURS, known.shape[1]), dim=-1, largest=False, sorted=True)
     missing = _NEIGHBOURS - idx.shape[-1]
     if missing > 0:
-        nearest_sq = torch.cat([nearest_sq, nearest_sq[..., :1].expand(-1, -1, missing)], dim=-1)
+        dist = torch.cat([dist, dist[..., :1].expand(-1, -1, missing)], dim=-1)
         idx = torch.cat([idx, idx[..., :1].expand(-1, -1, missing)], dim=-1)
-    return nearest_sq.sqrt(), idx
+    return dist, idx
 
 
 def three_nn_naive(unknown: torch.Tensor, known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -260,7 +263,9 @@ def three_nn_naive(unknown: torch.Tensor, known: torch.Tensor) -> tuple[torch.Te
     for targets, sources in zip(unknown.tolist(), known.tolist()):
         dist_rows, idx_rows = [], []
         for target in targets:
-            ranked = sorted((_square_distance_naive(source, target), j) for j, source in enumerate(sources))
+            ranked = sorted(
+                (_square_distance_naive(source, target), j) for j, source in enumerate(sources)
+            )
             ranked = (ranked + [ranked[0]] * _NEIGHBOURS)[:_NEIGHBOURS]
             dist_rows.append([math.sqrt(d) for d, _ in ranked])
             idx_rows.append([j for _, j in ranked])
@@ -278,7 +283,9 @@ def inverse_distance_weights(dist: torch.Tensor) -> torch.Tensor:
     return reciprocal / reciprocal.sum(-1, keepdim=True)
 
 
-def three_interpolate(features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+def three_interpolate(
+    features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor
+) -> torch.Tensor:
     """Weighted sum of three known points' features.
 
     Args:
@@ -293,7 +300,9 @@ def three_interpolate(features: torch.Tensor, idx: torch.Tensor, weight: torch.T
     return (neighbours * weight[..., None]).sum(dim=2)
 
 
-def three_interpolate_naive(features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+def three_interpolate_naive(
+    features: torch.Tensor, idx: torch.Tensor, weight: torch.Tensor
+) -> torch.Tensor:
     """Loop version of :func:`three_interpolate` (tests only)."""
     batch, count, neighbours = idx.shape
     out = features.new_zeros(batch, count, features.shape[-1])

@@ -49,7 +49,9 @@ def shared_mlp_1d(in_channels: int, widths: tuple[int, ...] | list[int]) -> nn.S
     return nn.Sequential(*layers)
 
 
-def _check_features(features: torch.Tensor | None, xyz: torch.Tensor, channels: int, name: str) -> None:
+def _check_features(
+    features: torch.Tensor | None, xyz: torch.Tensor, channels: int, name: str
+) -> None:
     expected = (*xyz.shape[:2], channels)
     if channels == 0 and features is None:
         return
@@ -98,7 +100,7 @@ class SetAbstraction(nn.Module):
         features: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(B, N, 3) points and (B, N, C) features or None -> (B, S, 3) centroids, (B, S, C') features.
+        """(B, N, 3) points, (B, N, C) features or None -> (B, S, 3) centroids, (B, S, C') features.
 
         ``generator`` gives farthest point sampling a random start per batch item; without it
         the start is point 0 and the output is deterministic.
@@ -108,8 +110,12 @@ class SetAbstraction(nn.Module):
             new_xyz, grouped = self._group_all(xyz, features)
         else:
             new_xyz, grouped = self._group_balls(xyz, features, generator)
+        # The permuted view is already channels-last in memory, which the 1x1 convolutions
+        # take as it is; making it contiguous measured slower.
         encoded = self.mlp(grouped.permute(0, 3, 1, 2))  # (B, C', S, K)
-        return new_xyz, encoded.amax(dim=-1).transpose(1, 2)
+        # max, not amax: its backward routes the gradient by the argmax index, while amax's
+        # splits it among ties through several full-size temporaries, several times slower.
+        return new_xyz, encoded.max(dim=-1).values.transpose(1, 2)
 
     def _group_balls(
         self, xyz: torch.Tensor, features: torch.Tensor | None, generator: torch.Generator | None
@@ -125,7 +131,9 @@ class SetAbstraction(nn.Module):
         return new_xyz, grouped
 
     @staticmethod
-    def _group_all(xyz: torch.Tensor, features: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    def _group_all(
+        xyz: torch.Tensor, features: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Origin centroid (B, 1, 3) and all points as one group (B, 1, N, 3 + C)."""
         grouped = xyz if features is None else torch.cat([xyz, features], dim=-1)
         return xyz.new_zeros(xyz.shape[0], 1, 3), grouped[:, None]
@@ -160,7 +168,9 @@ class FeaturePropagation(nn.Module):
         if features_fine is not None:
             joined = torch.cat([joined, features_fine], dim=-1)
         if joined.shape[-1] != self.in_channels:
-            raise ValueError(f"expected {self.in_channels} channels after the skip join, got {joined.shape[-1]}")
+            raise ValueError(
+                f"expected {self.in_channels} channels after the skip join, got {joined.shape[-1]}"
+            )
         return self.mlp(joined.transpose(1, 2)).transpose(1, 2)
 
 
@@ -196,7 +206,8 @@ class PointNet2Config:
             raise ValueError("a PointNet++ needs at least one set-abstraction level")
         if any(spec.group_all for spec in self.set_abstractions[:-1]):
             raise ValueError("only the last set-abstraction level may group all points")
-        if self.feature_propagations and len(self.feature_propagations) != len(self.set_abstractions):
+        levels = len(self.set_abstractions)
+        if self.feature_propagations and len(self.feature_propagations) != levels:
             raise ValueError("give one feature-propagation MLP per set-abstraction level")
 
     @classmethod
@@ -227,7 +238,9 @@ class PointNet2Config:
 def _set_abstractions(in_channels: int, config: PointNet2Config) -> nn.ModuleList:
     levels = nn.ModuleList()
     for spec in config.set_abstractions:
-        levels.append(SetAbstraction(spec.npoint, spec.radius, spec.nsample, in_channels, spec.mlp, spec.group_all))
+        levels.append(SetAbstraction(
+            spec.npoint, spec.radius, spec.nsample, in_channels, spec.mlp, spec.group_all
+        ))
         in_channels = spec.mlp[-1]
     return levels
 

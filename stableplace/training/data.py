@@ -1,0 +1,74 @@
+"""Training data: a dataset folder's records, split into training and validation objects,
+served as seeded samples of one stage."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zlib
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stableplace.dataset.storage import MANIFEST, ObjectRecord, object_files, read_object
+from stableplace.errors import DatasetError
+
+#: Share of the training objects held out for validation (by a hash of their names).
+VALIDATION_SHARE = 0.1
+
+
+def is_validation(name: str) -> bool:
+    return (zlib.crc32(name.encode()) % 1000) < VALIDATION_SHARE * 1000
+
+
+def load_records(data: Path, split: str = "train") -> tuple[list[ObjectRecord], list[ObjectRecord]]:
+    """(training, validation) records of a dataset folder's objects of ``split``.
+
+    Objects of the catalog's test split are never used for training. When the hash puts no
+    object into validation (tiny datasets), the last object validates.
+    """
+    records = [r for r in (read_object(p) for p in object_files(data))
+               if r.obj.split in (split, "custom") and r.observation_count > 0
+               and np.any(r.drops["type"] >= 0)]
+    if not records:
+        raise DatasetError(f"{data}: no {split} objects with observations and placement types")
+    validation = [r for r in records if is_validation(r.obj.name)]
+    training = [r for r in records if not is_validation(r.obj.name)]
+    if not validation:
+        validation = [records[-1]]
+        training = records[:-1] or records
+    if not training:
+        training = validation
+    return training, validation
+
+
+def data_fingerprint(data: Path) -> str:
+    """SHA-256 of the manifest's recipe and object list: which data made a checkpoint."""
+    manifest = Path(data) / MANIFEST
+    if not manifest.is_file():
+        raise DatasetError(f"{data}: no {MANIFEST}; is this a stableplace dataset folder?")
+    content = json.loads(manifest.read_text())
+    key = json.dumps({"recipe": content["recipe"],
+                      "objects": sorted(o["name"] for o in content["objects"])}, sort_keys=True)
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+class StageSamples(torch.utils.data.Dataset):
+    """``length`` samples of one stage; sample i of epoch e is a pure function of
+    (seed, e, i), so a resumed run sees the same data as an uninterrupted one."""
+
+    def __init__(self, records: list[ObjectRecord], make_sample, length: int, seed: int):
+        self.records = records
+        self.make_sample = make_sample
+        self.length = length
+        self.seed = seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> dict[str, np.ndarray]:
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        record = self.records[int(rng.integers(len(self.records)))]
+        return self.make_sample(record, rng)

@@ -1,0 +1,250 @@
+"""One training loop for every stage and variant: Adam, checkpoints, resume, validation,
+a CSV log and a loss-curve picture.
+
+An output folder holds::
+
+    config.json      the TrainConfig, the model's sizes and the data fingerprint
+    checkpoint.pt    model, optimiser, step and epoch (rewritten every N steps, atomically)
+    model.pt         final weights (state dict), loaded with config.json by load_model
+    log.csv          step, epoch, split (train/val), loss and the stage's metrics
+    loss.png         training and validation loss against steps
+
+Rerunning the same command resumes from ``checkpoint.pt``; a finished run is left as is.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from stableplace.errors import StableplaceError
+from stableplace.training.data import StageSamples, data_fingerprint, load_records
+from stableplace.training.stages import PRESETS, SampleSizes, make_stage
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    stage: str
+    variant: str = "ours"
+    preset: str = "cpu"
+    epochs: int = 20
+    steps_per_epoch: int = 200
+    batch_size: int = 16
+    learning_rate: float = 1e-3
+    weight_decay: float = 0.0
+    validation_batches: int = 8
+    checkpoint_every: int = 50
+    seed: int = 0
+    device: str = "cpu"
+    sizes: SampleSizes = field(default_factory=SampleSizes)
+
+    def __post_init__(self):
+        if self.preset not in PRESETS:
+            raise StableplaceError(f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
+        if min(self.epochs, self.steps_per_epoch, self.batch_size) < 1:
+            raise StableplaceError("epochs, steps per epoch and batch size must be positive")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        data = dict(data)
+        data["sizes"] = SampleSizes(**data.get("sizes", {}))
+        return cls(**data)
+
+
+def _collate(items: list[dict]) -> dict[str, torch.Tensor]:
+    return {key: torch.as_tensor(np.stack([item[key] for item in items])) for key in items[0]}
+
+
+def _batches(dataset: StageSamples, batch_size: int, first: int, count: int):
+    for step in range(first, count):
+        start = step * batch_size
+        yield step, _collate([dataset[i] for i in range(start, start + batch_size)])
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {key: value.to(device) for key, value in batch.items()}
+
+
+def _atomic_save(obj, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _check_device(name: str) -> torch.device:
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise StableplaceError("--device cuda asked for, but no CUDA device is available")
+    return device
+
+
+class Trainer:
+    """Trains one stage into an output folder; see the module docstring for its files."""
+
+    def __init__(self, config: TrainConfig, data: Path, out: Path):
+        self.config, self.data, self.out = config, Path(data), Path(out)
+        self.stage = make_stage(config.stage, config.variant, config.sizes)
+        self.device = _check_device(config.device)
+        torch.manual_seed(config.seed)
+        self.model = self.stage.build_model(config.preset).to(self.device)
+        self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate,
+                                          weight_decay=config.weight_decay)
+        training, validation = load_records(self.data)
+        self.train_samples = StageSamples(training, self.stage.make_sample,
+                                          config.steps_per_epoch * config.batch_size,
+                                          config.seed)
+        self.val_samples = StageSamples(validation, self.stage.make_sample,
+                                        config.validation_batches * config.batch_size,
+                                        config.seed + 1)
+        self.fingerprint = data_fingerprint(self.data)
+        self.step = 0
+        self.generator = torch.Generator(device=self.device)
+
+    # -- files ------------------------------------------------------------------------------
+    def _write_config(self) -> None:
+        model_config = getattr(self.model, "config", None)
+        info = {"train": self.config.to_dict(), "data": str(self.data),
+                "data_fingerprint": self.fingerprint,
+                "model": asdict(model_config) if model_config is not None else None,
+                "training_objects": [r.obj.name for r in self.train_samples.records],
+                "validation_objects": [r.obj.name for r in self.val_samples.records]}
+        (self.out / "config.json").write_text(json.dumps(info, indent=1, default=list) + "\n")
+
+    def _checkpoint(self) -> None:
+        _atomic_save({"model": self.model.state_dict(),
+                      "optimiser": self.optimiser.state_dict(), "step": self.step,
+                      "generator": self.generator.get_state(),
+                      "fingerprint": self.fingerprint,
+                      "config": self.config.to_dict()}, self.out / "checkpoint.pt")
+
+    def _resume(self) -> None:
+        path = self.out / "checkpoint.pt"
+        if not path.is_file():
+            return
+        state = torch.load(path, map_location=self.device, weights_only=False)
+        if state["config"] != self.config.to_dict():
+            raise StableplaceError(f"{path} was written by another training configuration; "
+                                   "use another --out folder")
+        if state["fingerprint"] != self.fingerprint:
+            raise StableplaceError(f"{path} was trained on other data; use another --out folder")
+        self.model.load_state_dict(state["model"])
+        self.optimiser.load_state_dict(state["optimiser"])
+        self.generator.set_state(state["generator"])
+        self.step = state["step"]
+
+    def _log(self, rows: list[dict]) -> None:
+        path = self.out / "log.csv"
+        fields = ["step", "epoch", "split", "loss", "seconds"] + sorted(
+            {k for row in rows for k in row} - {"step", "epoch", "split", "loss", "seconds"})
+        new = not path.is_file()
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerows(rows)
+
+    # -- loop -------------------------------------------------------------------------------
+    def validate(self) -> dict:
+        self.model.eval()
+        totals: dict[str, list[float]] = {}
+        generator = torch.Generator(device=self.device).manual_seed(self.config.seed + 7)
+        with torch.no_grad():
+            for _, batch in _batches(self.val_samples, self.config.batch_size, 0,
+                                     self.config.validation_batches):
+                loss, metrics = self.stage.loss(self.model, _to(batch, self.device), generator)
+                for key, value in {"loss": float(loss), **metrics}.items():
+                    totals.setdefault(key, []).append(value)
+        self.model.train()
+        return {key: float(np.mean(values)) for key, values in totals.items()}
+
+    def run(self, progress=None) -> dict:
+        """Train to the configured number of epochs (resuming if a checkpoint exists)."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._resume()
+        self._write_config()
+        config = self.config
+        total = config.epochs * config.steps_per_epoch
+        started = time.perf_counter()
+        self.model.train()
+        last_val = {}
+        while self.step < total:
+            epoch, in_epoch = divmod(self.step, config.steps_per_epoch)
+            self.train_samples.epoch = epoch
+            rows = []
+            for step, batch in _batches(self.train_samples, config.batch_size, in_epoch,
+                                        config.steps_per_epoch):
+                loss, metrics = self.stage.loss(self.model, _to(batch, self.device),
+                                                self.generator)
+                self.optimiser.zero_grad()
+                loss.backward()
+                self.optimiser.step()
+                self.step += 1
+                rows.append({"step": self.step, "epoch": epoch, "split": "train",
+                             "loss": float(loss.detach()),
+                             "seconds": time.perf_counter() - started,
+                             **metrics})
+                if progress is not None:
+                    progress(self.step, total, float(loss.detach()))
+                if self.step % config.checkpoint_every == 0:
+                    self._log(rows)
+                    rows = []
+                    self._checkpoint()
+            last_val = self.validate()
+            rows.append({"step": self.step, "epoch": epoch, "split": "val",
+                         "seconds": time.perf_counter() - started, **last_val})
+            self._log(rows)
+            self._checkpoint()
+        _atomic_save(self.model.state_dict(), self.out / "model.pt")
+        plot_losses(self.out / "log.csv", self.out / "loss.png")
+        return last_val or self.validate()
+
+
+def plot_losses(log: Path, out: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with open(log) as f:
+        rows = list(csv.DictReader(f))
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    for split, style in (("train", "-"), ("val", "o-")):
+        steps = [int(r["step"]) for r in rows if r["split"] == split and r["loss"]]
+        values = [float(r["loss"]) for r in rows if r["split"] == split and r["loss"]]
+        if split == "train" and len(values) > 20:
+            width = max(1, len(values) // 50)
+            values = list(np.convolve(values, np.ones(width) / width, mode="same"))
+        ax.plot(steps, values, style, label=split, markersize=3)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def load_model(folder: Path, device: str = "cpu"):
+    """The trained model of an output folder, rebuilt from the ``config.json`` beside it."""
+    folder = Path(folder)
+    config_path, weights = folder / "config.json", folder / "model.pt"
+    if not config_path.is_file() or not weights.is_file():
+        raise StableplaceError(f"{folder}: no trained model (config.json and model.pt)")
+    config = TrainConfig.from_dict(json.loads(config_path.read_text())["train"])
+    stage = make_stage(config.stage, config.variant, config.sizes)
+    model = stage.build_model(config.preset)
+    model.load_state_dict(torch.load(weights, map_location=device, weights_only=True))
+    return model.to(device).eval(), config

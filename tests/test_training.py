@@ -1,0 +1,142 @@
+"""Training: every network learns a tiny fixed set, the CLI trains and resumes."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from stableplace.dataset.storage import object_files, read_object
+from stableplace.training.loop import load_model
+from stableplace.training.stages import SampleSizes, make_stage
+
+SIZES = SampleSizes(points=256, targets=16, noises=16, plane_side=8, jitter=0.0)
+
+
+def fixed_batch(stage, records, count=4, seed=0):
+    rng = np.random.default_rng(seed)
+    items = [stage.make_sample(records[i % len(records)], rng) for i in range(count)]
+    return {key: torch.as_tensor(np.stack([item[key] for item in items])) for key in items[0]}
+
+
+def overfit(stage_name, variant, records, steps, lr=3e-3):
+    torch.manual_seed(0)
+    stage = make_stage(stage_name, variant, SIZES)
+    model = stage.build_model("cpu")
+    batch = fixed_batch(stage, records)
+    optimiser = torch.optim.Adam(model.parameters(), lr=lr)
+    generator = torch.Generator().manual_seed(0)
+    first = None
+    for _ in range(steps):
+        loss, _ = stage.loss(model, batch, generator)
+        first = float(loss.detach()) if first is None else first
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    return first, float(loss.detach())
+
+
+@pytest.fixture(scope="module")
+def records(tiny_dataset):
+    return [read_object(p) for p in object_files(tiny_dataset)]
+
+
+@pytest.mark.parametrize("variant", ["ours", "cd"])
+def test_generator_overfits_two_objects(records, variant):
+    first, last = overfit("generator", variant, records, steps=120)
+    assert last < 0.5 * first
+
+
+def test_refiner_overfits_two_objects(records):
+    first, last = overfit("refiner", "ours", records, steps=120)
+    assert last < 0.3 * first
+
+
+def test_generator_targets_rest_the_input_cloud(records):
+    """Each ground-truth rotation turns the input into a resting orientation (up to yaw)."""
+    from stableplace.dataset.samples import generator_sample
+    from stableplace.geometry.rotations import angle_between, gravity_direction
+    for record in records:
+        types_down = record.types["down"]
+        for seed in range(5):
+            sample = generator_sample(record, np.random.default_rng(seed), 128, 8)
+            assert np.isclose(np.linalg.norm(sample["points"], axis=1).max(), 1.0)
+            placed = sample["rotations"].astype(float) @ sample["input_rotation"]
+            down = gravity_direction(placed)
+            closest = angle_between(down[:, None], types_down[None]).min(axis=1)
+            assert np.rad2deg(closest).max() < 5
+
+
+def test_refiner_plane_is_tangent_below_the_cloud(records):
+    from stableplace.dataset.samples import refiner_sample
+    for record in records:
+        for seed in range(10):
+            sample = refiner_sample(record, np.random.default_rng(seed), 256)
+            plane = sample["plane"].astype(float)
+            distance = np.linalg.norm(plane)
+            heights = distance - sample["points"] @ (plane / distance)  # >= 0: object side
+            assert heights.min() > -0.03 and heights.min() < 0.15
+
+
+def test_discriminator_sample_sits_on_the_table(records):
+    from stableplace.dataset.samples import discriminator_sample
+    labels = []
+    for seed in range(12):
+        sample = discriminator_sample(records[0], np.random.default_rng(seed), 256, 8)
+        points = sample["points"]
+        table, part = points[points[:, 3] == 0], points[points[:, 3] == 1]
+        assert len(table) == 64 and np.all(table[:, 2] == 0)
+        assert part[:, 2].min() > -0.02
+        labels.append(int(sample["label"]))
+    assert 0 < sum(labels) < len(labels)
+
+
+def test_train_cli_runs_an_epoch_and_resumes(tiny_dataset, tmp_path):
+    out = tmp_path / "run"
+    base = [sys.executable, "-m", "stableplace", "train", "refiner", "--data",
+            str(tiny_dataset), "-o", str(out), "--steps-per-epoch", "3", "--batch-size", "2",
+            "--points", "256", "--checkpoint-every", "2", "--quiet"]
+    first = subprocess.run([*base, "--epochs", "1"], capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert (out / "model.pt").is_file() and (out / "loss.png").is_file()
+    config = json.loads((out / "config.json").read_text())
+    assert config["train"]["stage"] == "refiner" and len(config["data_fingerprint"]) == 64
+    # A longer run in the same folder resumes at step 3 instead of starting over.
+    second = subprocess.run([*base, "--epochs", "2"], capture_output=True, text=True)
+    assert second.returncode == 2 and "another training configuration" in second.stderr
+    model, loaded = load_model(out)
+    assert loaded.stage == "refiner" and not model.training
+
+
+def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
+    from stableplace.training.loop import TrainConfig, Trainer
+    config = TrainConfig(stage="generator", epochs=2, steps_per_epoch=3, batch_size=2,
+                         validation_batches=1, checkpoint_every=2, sizes=SIZES)
+    stop_at = 4
+
+    class Interrupt(Exception):
+        pass
+
+    def interrupt(step, total, loss):
+        if step == stop_at:
+            raise Interrupt
+
+    out = tmp_path / "interrupted"
+    with pytest.raises(Interrupt):
+        Trainer(config, tiny_dataset, out).run(interrupt)
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert checkpoint["step"] == 3  # the end of epoch 0; step 4 was never saved
+    resumed = Trainer(config, tiny_dataset, out)
+    resumed.run()
+    assert resumed.step == 6
+    straight = Trainer(config, tiny_dataset, tmp_path / "straight")
+    straight.run()
+    for (name, a), b in zip(resumed.model.state_dict().items(),
+                            straight.model.state_dict().values()):
+        assert torch.allclose(a.float(), b.float(), atol=1e-5), name
+    with open(out / "log.csv") as f:
+        steps = [int(r["step"]) for r in csv.DictReader(f) if r["split"] == "train"]
+    assert steps == sorted(steps)
