@@ -5,7 +5,12 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test venv bench clean
+# The bundled weights: the exact recipe (see stableplace/data/weights/README.md).
+TRAIN_DATA ?= data/train
+WEIGHTS ?= stableplace/data/weights
+TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 150 --batch-size 16 --seed 0 --threads 1 --quiet
+
+.PHONY: demo test venv bench clean train-data weights
 
 venv: $(STAMP)
 
@@ -26,6 +31,19 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_drops.py
+
+train-data: $(STAMP)
+	$(BIN)/stableplace dataset build --split train --objects-per-category 11 --drops 1000 \
+		--workers 2 --seed 0 -o $(TRAIN_DATA)
+
+# Each network trains on one thread; the six runs go two or three at a time on 2 cores.
+weights: $(STAMP)
+	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator $(TRAIN_ARGS)
+	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner $(TRAIN_ARGS)
+	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator $(TRAIN_ARGS)
+	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)
+	$(BIN)/stableplace train generator --variant l2g --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_l2g $(TRAIN_ARGS)
+	$(BIN)/stableplace train discriminator --variant pn2 --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator_pn2 $(TRAIN_ARGS)
 
 clean:
 	rm -rf $(VENV) out

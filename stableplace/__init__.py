@@ -8,7 +8,7 @@ placement types, HDF5 storage).
 from stableplace.errors import StableplaceError
 from stableplace.objects.rigid import RigidObject
 
-__all__ = ["RigidObject", "StableplaceError", "observe"]
+__all__ = ["RigidObject", "StableplaceError", "load_pipeline", "observe"]
 
 
 def __getattr__(name):
@@ -16,5 +16,8 @@ def __getattr__(name):
     if name == "observe":
         from stableplace.observation import observe
         return observe
+    if name == "load_pipeline":
+        from stableplace.weights import load_pipeline
+        return load_pipeline
     raise AttributeError(f"module 'stableplace' has no attribute {name!r}")
 __version__ = "0.1.0"

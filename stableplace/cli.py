@@ -152,9 +152,13 @@ def train_command(
         checkpoint_every: int = typer.Option(50, help="Steps between checkpoints."),
         seed: int = typer.Option(0, help="Seed of weights, samples and noise."),
         device: str = typer.Option("cpu", help="cpu or cuda"),
+        threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Train one stage (or a baseline variant) on a dataset."""
+    import torch
     from tqdm import tqdm
+    if threads > 0:
+        torch.set_num_threads(threads)
 
     from stableplace.training.loop import TrainConfig, Trainer
     from stableplace.training.stages import SampleSizes

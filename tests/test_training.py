@@ -50,6 +50,12 @@ def test_generator_overfits_two_objects(records, variant):
     assert last < 0.5 * first
 
 
+@pytest.mark.parametrize("variant", ["ours", "pn2"])
+def test_discriminator_overfits_two_objects(records, variant):
+    first, last = overfit("discriminator", variant, records, steps=60)
+    assert last < 0.3 * first
+
+
 def test_refiner_overfits_two_objects(records):
     first, last = overfit("refiner", "ours", records, steps=120)
     assert last < 0.3 * first

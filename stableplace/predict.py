@@ -1,0 +1,184 @@
+"""Point cloud → stable placements: G → R → D → placement types (paper Sec. III).
+
+The predictor only sees the cloud. Every placement is a rigid motion of the *observed*
+configuration: a world point p of the input goes to ``rotation @ (p − c) + position``
+with c the input cloud's centroid, so the cloud (and the object it shows) rests on the
+table z = 0 and keeps its centroid's xy. If the object's pose at observation (R_in, t_in)
+is known, the placed object pose is (rotation·R_in, rotation·(t_in − c) + position).
+
+Types: placements whose gravity directions in the input cloud's frame,
+u = rotationᵀ·(0, 0, −1), agree are one type up to a yaw (DESIGN §1); they are grouped
+with MeanShift like the ground truth (:mod:`stableplace.dataset.types`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from stableplace.dataset.samples import choose_points, placed_input
+from stableplace.dataset.types import DEFAULT_BANDWIDTH, cluster_directions
+from stableplace.geometry.planes import align_plane_to_table
+from stableplace.geometry.pointcloud import PointCloud
+from stableplace.geometry.so3_torch import geodesic_distance
+from stableplace.models.losses import refined_plane_vector
+from stableplace.weights import LearnedStages, load_pipeline
+
+#: Paper Sec. III-C: placements scored above this by D are kept.
+SCORE_THRESHOLD = 0.92
+
+
+@dataclass(frozen=True)
+class PredictConfig:
+    noises: int = 1024                 # G's outputs per cloud (paper: 1024)
+    points: int = 1024                 # points fed to the networks
+    duplicate_deg: float = 2.0         # G outputs closer than this are refined once
+    score_threshold: float = SCORE_THRESHOLD
+    batch_size: int = 64               # orientations per R / D batch
+    bandwidth: float = DEFAULT_BANDWIDTH
+    plane_side: int = 16
+    seed: int = 0
+
+
+@dataclass
+class Placement:
+    rotation: np.ndarray     # (3, 3) about the input cloud's centroid
+    position: np.ndarray     # (3,)
+    score: float             # s_D
+    type: int                # −1 for placements below the threshold
+    generated: np.ndarray = field(repr=False)  # G's rotation before refinement
+
+    @property
+    def down(self) -> np.ndarray:
+        """Gravity direction in the input cloud's frame."""
+        return self.rotation.T @ np.array([0.0, 0.0, -1.0])
+
+    def to_dict(self) -> dict:
+        return {"rotation": np.round(self.rotation, 8).tolist(),
+                "position": np.round(self.position, 8).tolist(),
+                "score": round(float(self.score), 6), "type": int(self.type)}
+
+
+@dataclass
+class Prediction:
+    placements: list[Placement]          # kept placements, by decreasing score
+    rejected: list[Placement]            # below the threshold, by decreasing score
+    centroid: np.ndarray
+    timings: dict[str, float]
+
+    def types(self) -> list[dict]:
+        """Per type: id, count, best score, mean gravity direction (input frame)."""
+        out = []
+        for type_id in sorted({p.type for p in self.placements}):
+            members = [p for p in self.placements if p.type == type_id]
+            down = np.mean([p.down for p in members], axis=0)
+            out.append({"id": type_id, "count": len(members),
+                        "score": round(max(p.score for p in members), 6),
+                        "down": np.round(down / np.linalg.norm(down), 6).tolist()})
+        return out
+
+
+def deduplicate(rotations: torch.Tensor, degrees: float) -> torch.Tensor:
+    """Indices of a greedy subset in which no two rotations are closer than ``degrees``."""
+    distance = geodesic_distance(rotations[:, None], rotations[None])
+    close = distance < np.deg2rad(degrees)
+    keep = []
+    taken = torch.zeros(len(rotations), dtype=torch.bool)
+    for index in range(len(rotations)):
+        if not taken[index]:
+            keep.append(index)
+            taken |= close[index]
+    return torch.tensor(keep, dtype=torch.long)
+
+
+class Pipeline:
+    """G → R → D → types for one point cloud at a time (batched inside)."""
+
+    def __init__(self, stages: LearnedStages | None = None, config: PredictConfig | None = None,
+                 device: str = "cpu", refine: bool = True):
+        self.stages = stages or load_pipeline(device=device)
+        self.config = config or PredictConfig()
+        self.device = torch.device(device)
+        self.refine = refine
+
+    def normalised_input(self, cloud: PointCloud) -> tuple[torch.Tensor, np.ndarray, float]:
+        rng = np.random.default_rng(self.config.seed)
+        points = cloud.points[choose_points(self.config.points, len(cloud), rng)]
+        centroid = cloud.points.mean(axis=0)
+        radius = float(np.linalg.norm(points - centroid, axis=1).max())
+        tensor = torch.as_tensor((points - centroid) / radius, dtype=torch.float32)
+        return tensor.to(self.device), centroid, radius
+
+    @torch.no_grad()
+    def generate(self, points: torch.Tensor) -> torch.Tensor:
+        generator = torch.Generator(device=self.device).manual_seed(self.config.seed)
+        model = self.stages.generator
+        noise = model.sample_noise(1, self.config.noises, generator, self.device)
+        return model(points[None], noise)[0]
+
+    @torch.no_grad()
+    def place(self, points: torch.Tensor, rotations: torch.Tensor
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Refine and align (Eq. 4–6): (M, 3, 3) generated rotations → total rotations,
+        translations and placed clouds, all in normalised units."""
+        turned = points[None] @ rotations.transpose(1, 2)                     # P_g
+        if self.refine:
+            plane = torch.cat([refined_plane_vector(chunk, self.stages.refiner(chunk))
+                               for chunk in turned.split(self.config.batch_size)])
+        else:  # G + D ablation: rest the turned cloud on its lowest point
+            plane = torch.zeros(len(turned), 3, device=turned.device)
+            plane[:, 2] = turned[..., 2].min(dim=1).values
+        placed, align, translation = align_plane_to_table(turned, plane)
+        return align @ rotations, translation, placed
+
+    @torch.no_grad()
+    def score(self, placed: torch.Tensor) -> torch.Tensor:
+        inputs = torch.stack([torch.as_tensor(placed_input(cloud, self.config.plane_side),
+                                              dtype=torch.float32)
+                              for cloud in placed.cpu().numpy()]).to(self.device)
+        model = self.stages.discriminator
+        return torch.cat([model.score(model(chunk))
+                          for chunk in inputs.split(self.config.batch_size)])
+
+    def predict(self, cloud: PointCloud) -> Prediction:
+        """Placements of the object a world-frame cloud shows (see the module docstring)."""
+        timings = {}
+        start = time.perf_counter()
+        points, centroid, radius = self.normalised_input(cloud)
+        generated = self.generate(points)
+        keep = deduplicate(generated, self.config.duplicate_deg)
+        generated = generated[keep]
+        timings["generate"] = time.perf_counter() - start
+        start = time.perf_counter()
+        total, translation, placed = self.place(points, generated)
+        timings["refine"] = time.perf_counter() - start
+        start = time.perf_counter()
+        scores = self.score(placed).cpu().numpy()
+        timings["discriminate"] = time.perf_counter() - start
+        start = time.perf_counter()
+        heights = radius * translation[:, 2].cpu().numpy()
+        placements = [
+            Placement(rotation, np.array([centroid[0], centroid[1], height]), float(score),
+                      -1, gen)
+            for rotation, height, score, gen in zip(total.cpu().numpy(), heights, scores,
+                                                    generated.cpu().numpy())]
+        timings["types"] = time.perf_counter() - start
+        kept = sorted((p for p in placements if p.score > self.config.score_threshold),
+                      key=lambda p: -p.score)
+        rejected = sorted((p for p in placements if p.score <= self.config.score_threshold),
+                          key=lambda p: -p.score)
+        self._assign_types(kept)
+        return Prediction(kept, rejected, centroid, timings)
+
+    def _assign_types(self, placements: list[Placement]) -> None:
+        if not placements:
+            return
+        labels = cluster_directions(np.stack([p.down for p in placements]),
+                                    self.config.bandwidth)
+        # Number types by their best score, like the placements themselves.
+        order = {label: rank for rank, label in enumerate(dict.fromkeys(labels))}
+        for placement, label in zip(placements, labels):
+            placement.type = order[label]

@@ -1,0 +1,59 @@
+"""The prediction pipeline's geometry, with untrained networks (weights are irrelevant here)."""
+
+import numpy as np
+import pytest
+import torch
+
+from stableplace.geometry.pointcloud import PointCloud
+from stableplace.predict import Pipeline, PredictConfig, deduplicate
+from stableplace.geometry.so3_torch import geodesic_distance
+from stableplace.training.stages import make_stage
+from stableplace.weights import LearnedStages
+
+
+@pytest.fixture(scope="module")
+def untrained():
+    torch.manual_seed(0)
+    models = {name: make_stage(name).build_model("cpu").eval()
+              for name in ("generator", "refiner", "discriminator")}
+    return LearnedStages(folders={}, **models)
+
+
+@pytest.fixture(scope="module")
+def box_cloud():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, (256, 3)) * [0.01, 0.015, 0.025]
+    # Points on the surface of a box resting on the table, xy away from the origin.
+    axis = rng.integers(0, 3, len(points))
+    points[np.arange(len(points)), axis] = np.sign(rng.standard_normal(len(points))) * \
+        np.array([0.01, 0.015, 0.025])[axis]
+    return PointCloud(points + [0.3, -0.1, 0.025])
+
+
+def test_deduplicate_keeps_a_well_separated_subset():
+    rotations = torch.linalg.qr(torch.randn(200, 3, 3, generator=torch.Generator().manual_seed(1)))[0]
+    rotations = rotations * torch.det(rotations)[:, None, None]
+    close = torch.cat([rotations[:50], rotations[:50] @ torch.tensor(
+        [[1.0, 0, 0], [0, np.cos(0.01), -np.sin(0.01)], [0, np.sin(0.01), np.cos(0.01)]],
+        dtype=torch.float32)])
+    keep = deduplicate(close, degrees=2.0)
+    kept = close[keep]
+    distance = geodesic_distance(kept[:, None], kept[None]) + torch.eye(len(kept)) * 10
+    assert distance.min() >= np.deg2rad(2.0)
+    assert len(keep) == 50  # each near-copy (0.57°) removed, the originals are > 2° apart
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_placements_move_the_cloud_onto_the_table(untrained, box_cloud, refine):
+    config = PredictConfig(noises=32, points=256, score_threshold=0.0)
+    prediction = Pipeline(untrained, config, refine=refine).predict(box_cloud)
+    placements = prediction.placements + prediction.rejected
+    assert placements and prediction.centroid.shape == (3,)
+    for p in placements:
+        assert np.allclose(p.rotation @ p.rotation.T, np.eye(3), atol=1e-5)
+        moved = (box_cloud.points - prediction.centroid) @ p.rotation.T + p.position
+        assert np.allclose(moved.mean(axis=0)[:2], box_cloud.points.mean(axis=0)[:2])
+        if not refine:
+            # G + D ablation: the lowest point (all 256 are fed) touches the table.
+            assert abs(moved[:, 2].min()) < 1e-6
+    assert {p.type for p in prediction.placements} == set(range(len(prediction.types())))
