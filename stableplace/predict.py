@@ -81,6 +81,29 @@ class Prediction:
         return out
 
 
+def placed_object_pose(placement: Placement, centroid: np.ndarray, rotation_in: np.ndarray,
+                       position_in: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Object pose of a placement, given the pose (R_in, t_in) the input cloud showed."""
+    rotation = placement.rotation @ rotation_in
+    position = placement.rotation @ (np.asarray(position_in) - centroid) + placement.position
+    return rotation, position
+
+
+def verify(obj, prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray,
+           placements: list[Placement] | None = None) -> list[bool]:
+    """Simulate each placement of a known object and apply the 10° / 2 cm criterion."""
+    from stableplace.sim.stability import check_placement
+    from stableplace.sim.world import World
+    results = []
+    with World() as world:
+        body = world.add_object(obj)
+        for placement in prediction.placements if placements is None else placements:
+            rotation, position = placed_object_pose(placement, prediction.centroid,
+                                                    rotation_in, position_in)
+            results.append(check_placement(world, body, rotation, position).stable)
+    return results
+
+
 def deduplicate(rotations: torch.Tensor, degrees: float) -> torch.Tensor:
     """Indices of a greedy subset in which no two rotations are closer than ``degrees``."""
     distance = geodesic_distance(rotations[:, None], rotations[None])

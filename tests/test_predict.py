@@ -57,3 +57,52 @@ def test_placements_move_the_cloud_onto_the_table(untrained, box_cloud, refine):
             # G + D ablation: the lowest point (all 256 are fed) touches the table.
             assert abs(moved[:, 2].min()) < 1e-6
     assert {p.type for p in prediction.placements} == set(range(len(prediction.types())))
+
+
+@pytest.fixture(scope="module")
+def weights_folder(tiny_dataset, tmp_path_factory):
+    """G, R and D trained for two steps: enough to exercise files and the CLI."""
+    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.stages import SampleSizes
+    root = tmp_path_factory.mktemp("weights")
+    for stage in ("generator", "refiner", "discriminator"):
+        config = TrainConfig(stage=stage, epochs=1, steps_per_epoch=2, batch_size=2,
+                             validation_batches=1, sizes=SampleSizes(points=256))
+        Trainer(config, tiny_dataset, root / stage).run()
+    return root
+
+
+def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, solids,
+                                                                tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from stableplace.geometry.cloud_io import write_cloud
+    from stableplace.observation import observe
+    mesh = tmp_path / "box.obj"
+    solids["box"].mesh.export(mesh)
+    cli = [sys.executable, "-m", "stableplace", "predict"]
+    common = ["--weights", str(weights_folder), "--noises", "24", "--threshold", "0"]
+    out = tmp_path / "placements.json"
+    result = subprocess.run([*cli, str(mesh), *common, "--verify", "-o", str(out)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    data = json.loads(out.read_text())
+    assert data["placements"] and data["types"]
+    for entry in data["placements"]:
+        assert {"rotation", "position", "score", "type", "stable"} <= set(entry)
+        assert np.allclose(np.linalg.det(entry["rotation"]), 1.0, atol=1e-5)
+    cloud, _, _ = observe(solids["box"])
+    ply = tmp_path / "box.ply"
+    write_cloud(cloud, ply)
+    printed = subprocess.run([*cli, str(ply), *common, "--json"], capture_output=True,
+                             text=True)
+    assert printed.returncode == 0, printed.stderr
+    assert "stable" not in json.loads(printed.stdout)["placements"][0]
+    refused = subprocess.run([*cli, str(ply), *common, "--verify"], capture_output=True,
+                             text=True)
+    assert refused.returncode == 2 and refused.stderr.startswith("error:")
+    missing = subprocess.run([*cli, str(ply), "--weights", str(tmp_path)],
+                             capture_output=True, text=True)
+    assert missing.returncode == 2 and "no trained" in missing.stderr

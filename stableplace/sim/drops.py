@@ -131,19 +131,20 @@ def _one_drop(world: World, body: Body, rotation: np.ndarray, height: float,
     obj = body.obj
     position = resting_position(obj, rotation, clearance=height)
     world.set_pose(body, rotation, position)
-    airborne = {"pose": (rotation, position)}
+    airborne = {"state": world.com_state(body)}
 
     def remember_airborne(w: World, b: Body) -> None:
         if not w.touches_table(b):
-            airborne["pose"] = w.pose(b)
+            airborne["state"] = w.com_state(b)
 
     settled, seconds = settle(world, body, rest, on_step=remember_airborne)
+    midair_rotation, midair_position = world.object_pose(body, *airborne["state"])
     stable_rotation, stable_position = world.pose(body)
     contacts, kind = support_points(obj, stable_rotation, stable_position)
     return {
         "start_rotation": rotation, "start_position": position,
         "stable_rotation": stable_rotation, "stable_position": stable_position,
-        "midair_rotation": airborne["pose"][0], "midair_position": airborne["pose"][1],
+        "midair_rotation": midair_rotation, "midair_position": midair_position,
         "contact_points": contacts, "contact_kind": kind,
         "settled": settled, "sim_time": seconds,
     }

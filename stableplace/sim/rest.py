@@ -7,7 +7,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from stableplace.geometry.rotations import geodesic_distance
 from stableplace.sim.world import Body, World
 
 
@@ -51,8 +50,8 @@ def settle(world: World, body: Body, rest: RestConfig, on_step=None) -> tuple[bo
         if on_step is not None:
             on_step(world, body)
         now = world.sim_time - start
-        rotation, _ = world.pose(body)
-        window.append((now, *world.speed(body), world.com_position(body), rotation))
+        com_position, com_quat = world.com_state(body)
+        window.append((now, *world.speed(body), com_position, com_quat))
         while window and now - window[0][0] > rest.hold_time + 1e-9:
             window.popleft()
         covered = now - window[0][0] >= rest.hold_time - 2 * rest.check_every * world.physics.timestep
@@ -67,7 +66,8 @@ def _calm(window: deque, rest: RestConfig) -> bool:
     if linear >= rest.linear_threshold or angular >= rest.angular_threshold:
         return False
     first, last = window[0], window[-1]
-    moved = np.linalg.norm(last[3] - first[3])
-    turned = float(geodesic_distance(last[4], first[4]))
+    moved = np.linalg.norm(np.subtract(last[3], first[3]))
+    # Angle between two unit quaternions: 2·acos|q1·q2|.
+    turned = 2.0 * np.arccos(min(1.0, abs(float(np.dot(last[4], first[4])))))
     return (moved < rest.linear_threshold * rest.hold_time
             and turned < rest.angular_threshold * rest.hold_time)

@@ -37,7 +37,6 @@ def _quiet_output(descriptors=(1, 2)):
 with _quiet_output():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
-from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.rotations import matrix_to_quat, pose_matrix
 from stableplace.objects.rigid import RigidObject
@@ -170,9 +169,18 @@ class World:
 
     def pose(self, body: Body) -> tuple[np.ndarray, np.ndarray]:
         """(rotation, position) of the object frame in the world."""
-        position, quat = self.client.getBasePositionAndOrientation(body.uid)
-        com_pose = pose_matrix(Rotation.from_quat(quat).as_matrix(), position)
-        object_pose = com_pose @ body.object_in_com
+        return self.object_pose(body, *self.com_state(body))
+
+    def com_state(self, body: Body) -> tuple[tuple, tuple]:
+        """Raw (position, xyzw quaternion) of the centre-of-mass frame: cheap to poll."""
+        return self.client.getBasePositionAndOrientation(body.uid)
+
+    def object_pose(self, body: Body, com_position, com_quat) -> tuple[np.ndarray, np.ndarray]:
+        """Object-frame pose from a centre-of-mass state of :meth:`com_state`."""
+        # PyBullet's own conversion: scipy's costs more than the 4 physics steps between
+        # two rest checks.
+        rotation = np.reshape(self.client.getMatrixFromQuaternion(com_quat), (3, 3))
+        object_pose = pose_matrix(rotation, com_position) @ body.object_in_com
         return object_pose[:3, :3], object_pose[:3, 3]
 
     def com_position(self, body: Body) -> np.ndarray:
