@@ -8,7 +8,7 @@ DEMO_OUT ?= out/demo
 # The bundled weights: the exact recipe (see stableplace/data/weights/README.md).
 TRAIN_DATA ?= data/train
 WEIGHTS ?= stableplace/data/weights
-TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 150 --batch-size 16 --seed 0 --threads 1 --quiet
+TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 100 --batch-size 16 --seed 0 --threads 1 --quiet
 
 .PHONY: demo test venv bench clean train-data weights
 
