@@ -203,12 +203,3 @@ def write_json_atomic(path: Path, data) -> None:
         json.dump(data, f, indent=1)
         f.write("\n")
     os.replace(tmp_name, path)
-
-
-def write_manifest(root: Path, recipe: dict) -> dict:
-    """Rebuild ``manifest.json`` from the complete object files of a dataset folder."""
-    root = Path(root)
-    entries = [summarize(read_object(p), p) for p in object_files(root)]
-    manifest = {"format_version": FORMAT_VERSION, "recipe": recipe, "objects": entries}
-    write_json_atomic(root / MANIFEST, manifest)
-    return manifest

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from stableplace.geometry.rotations import matrix_to_quat, random_rotations
+from stableplace.geometry.rotations import random_rotations
 from stableplace.objects.rigid import RigidObject
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.world import Body, PhysicsConfig, World, resting_position
@@ -31,10 +31,6 @@ class DropConfig:
     rest: RestConfig = RestConfig()
     physics: PhysicsConfig = PhysicsConfig()
 
-    def to_dict(self) -> dict:
-        data = asdict(self)
-        return data
-
 
 @dataclass
 class DropRecords:
@@ -50,10 +46,6 @@ class DropRecords:
     contact_kind: np.ndarray       # (N,) 0 face, 1 edge, 2 vertex contact (see below)
     settled: np.ndarray            # (N,) bool
     sim_time: np.ndarray           # (N,) simulated seconds until rest
-
-    @property
-    def stable_quat(self) -> np.ndarray:
-        return matrix_to_quat(self.stable_rotation)
 
 
 def support_points(obj: RigidObject, rotation: np.ndarray, position: np.ndarray,

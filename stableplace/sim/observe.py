@@ -13,7 +13,7 @@ where the renderer put it and noise averages out across overlapping views.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -43,9 +43,6 @@ class ObservationConfig:
     normal_neighbours: int = 16
     intrinsics: Intrinsics = field(default_factory=Intrinsics)
     noise: DepthNoise = field(default_factory=DepthNoise)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     def voxel_size(self, extent: float) -> float:
         return float(np.clip(self.voxel_per_extent * extent, self.voxel_min, self.voxel_max))

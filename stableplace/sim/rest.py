@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,9 +28,6 @@ class RestConfig:
     min_time: float = 0.5             # s
     max_time: float = 8.0             # s
     check_every: int = 4              # steps between checks
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def settle(world: World, body: Body, rest: RestConfig, on_step=None) -> tuple[bool, float]:

@@ -8,7 +8,7 @@ PyBullet itself tracks the centre-of-mass frame, and the conversion lives here o
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import contextlib
 import os
@@ -63,9 +63,6 @@ class PhysicsConfig:
     #: and, with 1/240 s steps, lets small hexagonal nuts jitter forever; 0.1 mm and
     #: 1/480 s steps fix both (docs/dataset.md).
     collision_margin: float = 1e-4
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)
