@@ -40,6 +40,7 @@ class PredictConfig:
     batch_size: int = 64               # orientations per R / D batch
     bandwidth: float = DEFAULT_BANDWIDTH
     plane_side: int = 16
+    max_correction_deg: float = 30.0   # R may tilt G's output by at most this (else kept as is)
     seed: int = 0
 
 
@@ -104,6 +105,42 @@ def verify(obj, prediction: Prediction, rotation_in: np.ndarray, position_in: np
     return results
 
 
+def limit_correction(plane: torch.Tensor, turned: torch.Tensor, max_deg: float
+                     ) -> torch.Tensor:
+    """Replace R's plane by the lowest-point plane where it tilts G's output by > max_deg.
+
+    R is trained to correct tilts of up to 15° (like G's errors). On thin parts (washers)
+    the plane passes near the centroid, |v_R| is small and its direction unreliable: R's
+    tilts then reach 40–60°, and those placements are almost never stable, so G's own
+    orientation is kept for them.
+    """
+    cosine = -plane[:, 2] / torch.linalg.vector_norm(plane, dim=-1).clamp_min(1e-9)
+    wild = cosine < np.cos(np.deg2rad(max_deg))
+    if wild.any():
+        plane = plane.clone()
+        plane[wild] = 0.0
+        plane[wild, 2] = turned[wild][..., 2].min(dim=-1).values
+    return plane
+
+
+def rest_on_lowest_point(placed: torch.Tensor, translation: torch.Tensor
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shift aligned clouds (M, N, 3) vertically so their lowest point is on z = 0.
+
+    Eq. (6) puts R's auxiliary plane on the table, but the plane's offset |v_R| is the
+    least precise part of R's output (about 0.13 radius units on validation objects), so
+    the aligned cloud may sink into the table or float above it. A rigid object can do
+    neither: R decides the orientation, the lowest point decides the height. D is trained
+    on clouds that rest on their lowest point, so this also keeps its input in distribution.
+    """
+    lift = -placed[..., 2].min(dim=-1).values
+    placed = placed.clone()
+    placed[..., 2] += lift[:, None]
+    translation = translation.clone()
+    translation[:, 2] += lift
+    return placed, translation
+
+
 def deduplicate(rotations: torch.Tensor, degrees: float) -> torch.Tensor:
     """Indices of a greedy subset in which no two rotations are closer than ``degrees``."""
     distance = geodesic_distance(rotations[:, None], rotations[None])
@@ -151,10 +188,12 @@ class Pipeline:
         if self.refine:
             plane = torch.cat([refined_plane_vector(chunk, self.stages.refiner(chunk))
                                for chunk in turned.split(self.config.batch_size)])
-        else:  # G + D ablation: rest the turned cloud on its lowest point
+            plane = limit_correction(plane, turned, self.config.max_correction_deg)
+        else:  # G + D ablation: the turned cloud keeps its orientation
             plane = torch.zeros(len(turned), 3, device=turned.device)
             plane[:, 2] = turned[..., 2].min(dim=1).values
         placed, align, translation = align_plane_to_table(turned, plane)
+        placed, translation = rest_on_lowest_point(placed, translation)
         return align @ rotations, translation, placed
 
     @torch.no_grad()

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from stableplace.geometry.pointcloud import PointCloud
-from stableplace.predict import Pipeline, PredictConfig, deduplicate
+from stableplace.predict import (Pipeline, PredictConfig, deduplicate, limit_correction,
+                                 rest_on_lowest_point)
 from stableplace.geometry.so3_torch import geodesic_distance
 from stableplace.training.stages import make_stage
 from stableplace.weights import LearnedStages
@@ -28,6 +29,28 @@ def box_cloud():
     points[np.arange(len(points)), axis] = np.sign(rng.standard_normal(len(points))) * \
         np.array([0.01, 0.015, 0.025])[axis]
     return PointCloud(points + [0.3, -0.1, 0.025])
+
+
+def test_rest_on_lowest_point_touches_the_table_and_keeps_the_shape():
+    generator = torch.Generator().manual_seed(3)
+    placed = torch.randn(5, 100, 3, generator=generator)
+    translation = torch.randn(5, 3, generator=generator)
+    rested, moved = rest_on_lowest_point(placed, translation)
+    assert torch.allclose(rested[..., 2].min(dim=-1).values, torch.zeros(5), atol=1e-6)
+    shift = rested - placed          # a pure vertical shift, the same for every point
+    assert torch.allclose(shift[..., :2], torch.zeros_like(shift[..., :2]))
+    assert torch.allclose(shift[..., 2], shift[:, :1, 2].expand(-1, 100), atol=1e-6)
+    assert torch.allclose(moved - translation, shift[:, 0], atol=1e-6)
+
+
+def test_limit_correction_keeps_small_tilts_and_drops_wild_ones():
+    turned = torch.randn(2, 50, 3, generator=torch.Generator().manual_seed(4))
+    small = torch.tensor([np.sin(np.deg2rad(10)), 0.0, -np.cos(np.deg2rad(10))]) * 0.4
+    wild = torch.tensor([np.sin(np.deg2rad(50)), 0.0, -np.cos(np.deg2rad(50))]) * 0.4
+    plane = limit_correction(torch.stack([small, wild]).float(), turned, max_deg=30.0)
+    assert torch.allclose(plane[0], small.float())
+    # The wild one becomes the horizontal plane through the lowest point: no tilt at all.
+    assert torch.allclose(plane[1], torch.tensor([0.0, 0.0, float(turned[1, :, 2].min())]))
 
 
 def test_deduplicate_keeps_a_well_separated_subset():
