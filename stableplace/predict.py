@@ -23,7 +23,6 @@ from stableplace.dataset.samples import choose_points, placed_input
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, cluster_directions
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
-from stableplace.geometry.so3_torch import geodesic_distance
 from stableplace.models.losses import refined_plane_vector
 from stableplace.weights import LearnedStages, load_pipeline
 
@@ -35,7 +34,8 @@ SCORE_THRESHOLD = 0.92
 class PredictConfig:
     noises: int = 1024                 # G's outputs per cloud (paper: 1024)
     points: int = 1024                 # points fed to the networks
-    duplicate_deg: float = 2.0         # G outputs closer than this are refined once
+    duplicate_deg: float = 3.0         # G outputs whose gravity directions are closer than
+    max_orientations: int = 128        # this are refined once; at most this many go to R, D
     score_threshold: float = SCORE_THRESHOLD
     batch_size: int = 64               # orientations per R / D batch
     bandwidth: float = DEFAULT_BANDWIDTH
@@ -141,17 +141,33 @@ def rest_on_lowest_point(placed: torch.Tensor, translation: torch.Tensor
     return placed, translation
 
 
-def deduplicate(rotations: torch.Tensor, degrees: float) -> torch.Tensor:
-    """Indices of a greedy subset in which no two rotations are closer than ``degrees``."""
-    distance = geodesic_distance(rotations[:, None], rotations[None])
-    close = distance < np.deg2rad(degrees)
-    keep = []
-    taken = torch.zeros(len(rotations), dtype=torch.bool)
-    for index in range(len(rotations)):
+def gravity_directions(rotations: torch.Tensor) -> torch.Tensor:
+    """u = Rᵀ·(0, 0, −1) of (M, 3, 3) rotations: what decides a placement's type."""
+    return -rotations[..., 2, :]
+
+
+def prune_orientations(rotations: torch.Tensor, min_deg: float, max_count: int) -> torch.Tensor:
+    """Indices of at most ``max_count`` generated rotations without near-duplicates.
+
+    A placement's type and stability do not change with a yaw (DESIGN §1), and R and D see
+    the same cloud up to a yaw, so two outputs with close gravity directions are refined and
+    scored alike. Going through G's outputs in their order (they come from i.i.d. noises,
+    so the order is random), an output is kept unless a kept one lies within ``min_deg``;
+    the pass stops at ``max_count``. Unlike farthest point sampling this keeps G's density:
+    its dense clusters at the object's types stay well represented and its sparse outliers
+    do not crowd them out.
+    """
+    down = gravity_directions(rotations)
+    close = (down @ down.T) > np.cos(np.deg2rad(min_deg))
+    keep: list[int] = []
+    taken = torch.zeros(len(down), dtype=torch.bool, device=down.device)
+    for index in range(len(down)):
+        if len(keep) == max_count:
+            break
         if not taken[index]:
             keep.append(index)
             taken |= close[index]
-    return torch.tensor(keep, dtype=torch.long)
+    return torch.tensor(keep, dtype=torch.long, device=down.device)
 
 
 class Pipeline:
@@ -197,11 +213,13 @@ class Pipeline:
         return align @ rotations, translation, placed
 
     @torch.no_grad()
-    def score(self, placed: torch.Tensor) -> torch.Tensor:
+    def score(self, placed: torch.Tensor, discriminator: torch.nn.Module | None = None
+              ) -> torch.Tensor:
+        """s_D of placed clouds (M, N, 3); ``discriminator`` defaults to the pipeline's D."""
         inputs = torch.stack([torch.as_tensor(placed_input(cloud, self.config.plane_side),
                                               dtype=torch.float32)
                               for cloud in placed.cpu().numpy()]).to(self.device)
-        model = self.stages.discriminator
+        model = discriminator or self.stages.discriminator
         return torch.cat([model.score(model(chunk))
                           for chunk in inputs.split(self.config.batch_size)])
 
@@ -211,29 +229,42 @@ class Pipeline:
         start = time.perf_counter()
         points, centroid, radius = self.normalised_input(cloud)
         generated = self.generate(points)
-        keep = deduplicate(generated, self.config.duplicate_deg)
-        generated = generated[keep]
+        generated = generated[prune_orientations(generated, self.config.duplicate_deg,
+                                                 self.config.max_orientations)]
         timings["generate"] = time.perf_counter() - start
         start = time.perf_counter()
         total, translation, placed = self.place(points, generated)
         timings["refine"] = time.perf_counter() - start
         start = time.perf_counter()
-        scores = self.score(placed).cpu().numpy()
+        scores = self.score(placed)
         timings["discriminate"] = time.perf_counter() - start
         start = time.perf_counter()
-        heights = radius * translation[:, 2].cpu().numpy()
-        placements = [
-            Placement(rotation, np.array([centroid[0], centroid[1], height]), float(score),
-                      -1, gen)
-            for rotation, height, score, gen in zip(total.cpu().numpy(), heights, scores,
-                                                    generated.cpu().numpy())]
+        placements = self.placements(generated, total, translation, scores, centroid, radius)
+        prediction = self.select(placements, centroid)
         timings["types"] = time.perf_counter() - start
+        prediction.timings = timings
+        return prediction
+
+    @staticmethod
+    def placements(generated: torch.Tensor, total: torch.Tensor, translation: torch.Tensor,
+                   scores: torch.Tensor, centroid: np.ndarray, radius: float
+                   ) -> list[Placement]:
+        """World-frame placements from the normalised outputs of :meth:`place`."""
+        heights = radius * translation[:, 2].cpu().numpy()
+        return [Placement(rotation, np.array([centroid[0], centroid[1], height]), float(score),
+                          -1, gen)
+                for rotation, height, score, gen in zip(total.cpu().numpy(), heights,
+                                                        scores.cpu().numpy(),
+                                                        generated.cpu().numpy())]
+
+    def select(self, placements: list[Placement], centroid: np.ndarray) -> Prediction:
+        """Keep the placements above the score threshold and group them into types."""
         kept = sorted((p for p in placements if p.score > self.config.score_threshold),
                       key=lambda p: -p.score)
         rejected = sorted((p for p in placements if p.score <= self.config.score_threshold),
                           key=lambda p: -p.score)
         self._assign_types(kept)
-        return Prediction(kept, rejected, centroid, timings)
+        return Prediction(kept, rejected, centroid, {})
 
     def _assign_types(self, placements: list[Placement]) -> None:
         if not placements:

@@ -5,9 +5,9 @@ import pytest
 import torch
 
 from stableplace.geometry.pointcloud import PointCloud
-from stableplace.predict import (Pipeline, PredictConfig, deduplicate, limit_correction,
-                                 rest_on_lowest_point)
-from stableplace.geometry.so3_torch import geodesic_distance
+from stableplace.geometry.rotations import rotation_about_z
+from stableplace.predict import (Pipeline, PredictConfig, gravity_directions, limit_correction,
+                                 prune_orientations, rest_on_lowest_point)
 from stableplace.training.stages import make_stage
 from stableplace.weights import LearnedStages
 
@@ -53,17 +53,37 @@ def test_limit_correction_keeps_small_tilts_and_drops_wild_ones():
     assert torch.allclose(plane[1], torch.tensor([0.0, 0.0, float(turned[1, :, 2].min())]))
 
 
-def test_deduplicate_keeps_a_well_separated_subset():
-    rotations = torch.linalg.qr(torch.randn(200, 3, 3, generator=torch.Generator().manual_seed(1)))[0]
-    rotations = rotations * torch.det(rotations)[:, None, None]
-    close = torch.cat([rotations[:50], rotations[:50] @ torch.tensor(
-        [[1.0, 0, 0], [0, np.cos(0.01), -np.sin(0.01)], [0, np.sin(0.01), np.cos(0.01)]],
-        dtype=torch.float32)])
-    keep = deduplicate(close, degrees=2.0)
-    kept = close[keep]
-    distance = geodesic_distance(kept[:, None], kept[None]) + torch.eye(len(kept)) * 10
-    assert distance.min() >= np.deg2rad(2.0)
-    assert len(keep) == 50  # each near-copy (0.57°) removed, the originals are > 2° apart
+def _random_rotations(count: int, seed: int) -> torch.Tensor:
+    rotations = torch.linalg.qr(torch.randn(count, 3, 3,
+                                            generator=torch.Generator().manual_seed(seed)))[0]
+    return rotations * torch.det(rotations)[:, None, None]
+
+
+def test_pruning_drops_yaw_copies_and_keeps_distinct_gravity_directions():
+    rotations = _random_rotations(40, 1)
+    yawed = torch.stack([torch.as_tensor(rotation_about_z(a), dtype=torch.float32)
+                         for a in np.linspace(0.3, 6.0, 40)]) @ rotations
+    both = torch.cat([rotations, yawed])
+    keep = prune_orientations(both, min_deg=2.0, max_count=1000)
+    down = gravity_directions(both[keep])
+    angles = torch.rad2deg(torch.arccos((down @ down.T).clamp(-1, 1))) + torch.eye(len(keep)) * 999
+    assert angles.min() >= 2.0
+    # A yaw leaves the gravity direction alone: each yawed copy is pruned, the rest are
+    # random (> 2° apart with this seed) and kept.
+    assert len(keep) == 40
+
+
+def test_pruning_is_a_greedy_pass_in_order_up_to_max_count():
+    rotations = _random_rotations(300, 2)
+    keep = prune_orientations(rotations, min_deg=20.0, max_count=30)
+    down = gravity_directions(rotations)
+    naive = []   # the same pass, written out
+    for index in range(300):
+        angles = [np.degrees(np.arccos(np.clip(float(down[index] @ down[k]), -1, 1)))
+                  for k in naive]
+        if len(naive) < 30 and all(a >= 20.0 for a in angles):
+            naive.append(index)
+    assert keep.tolist() == naive and len(naive) == 30
 
 
 @pytest.mark.parametrize("refine", [False, True])

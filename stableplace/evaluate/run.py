@@ -1,0 +1,175 @@
+"""One object through every method, and many objects, resumably, in worker processes.
+
+Per object: start from one of its stored observations (a stable initial placement, chosen
+with the object's seed), run the methods, re-simulate every selected placement (10° / 2 cm)
+and score it with :mod:`.metrics`. Each finished object is written atomically to
+``OUT/objects/<name>.json``; a rerun skips finished objects (and methods), so a killed
+evaluation loses no finished work.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from stableplace.dataset.storage import ObjectRecord, safe_name, write_json_atomic
+from stableplace.evaluate import metrics
+from stableplace.evaluate.methods import MethodRunner, prediction_config
+from stableplace.predict import placed_object_pose
+
+#: Labelled refined placements per object for the precision–recall curves of D and D_PN2
+#: (the paper uses 2,000 over 99 objects).
+PR_SAMPLES = 20
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    methods: tuple[str, ...]
+    select: int = 10          # placements selected per object and method
+    noises: int = 1024
+    seed: int = 0
+    weights: str | None = None
+
+
+def object_rng(seed: int, name: str) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
+                    runner: MethodRunner | None = None, methods: list[str] | None = None) -> dict:
+    """Accuracy, diversity, d_to and labelled placements of one object (JSON-able)."""
+    from stableplace.sim.stability import check_placement
+    from stableplace.sim.world import World
+    methods = list(methods or config.methods)
+    runner = runner or MethodRunner(methods, _weights(config), prediction_config(
+        config.noises, config.seed), config.select)
+    rng = object_rng(config.seed, record.obj.name)
+    index = int(rng.integers(record.observation_count))
+    cloud, rotation_in, position_in = record.observation(index)
+    initial_type = int(record.observations["type"][index])
+    type_down, type_owner = record.types["down"], record.types["down_type"]
+    centroid = cloud.points.mean(axis=0)
+    start = time.perf_counter()
+    outputs = runner.run(cloud, (rotation_in, position_in), record.obj, rng)
+    predict_seconds = time.perf_counter() - start
+    result = {"name": record.obj.name, "category": record.obj.category,
+              "type_count": record.type_count, "initial_type": initial_type,
+              "observation": index, "methods": {}, "d_to": {}}
+    with World() as world:
+        body = world.add_object(record.obj)
+
+        def check(placements):
+            out = []
+            for placement in placements:
+                rotation, position = placed_object_pose(placement, centroid, rotation_in,
+                                                        position_in)
+                outcome = check_placement(world, body, rotation, position)
+                down = rotation.T @ np.array([0.0, 0.0, -1.0])
+                out.append((outcome.stable, metrics.matched_types(down, type_down,
+                                                                  type_owner)[0]))
+            return out
+
+        for method, output in outputs.items():
+            checked = check(output.selected)
+            stable = [bool(s) for s, _ in checked]
+            found = [t for s, t in checked if s]
+            result["methods"][method] = {
+                "selected": len(stable), "stable": stable,
+                "types": [t for _, t in checked],
+                "scores": [round(p.score, 5) for p in output.selected],
+                "accuracy": metrics.accuracy(stable),
+                "diversity": metrics.diversity(found, initial_type, record.type_count),
+                "candidates": output.extra.get("candidates")}
+            if output.generated_down is not None and method in ("ours", "g_random", "g_cd",
+                                                                  "g_l2g"):
+                result["d_to"][method] = np.round(
+                    metrics.d_to(output.generated_down, type_down), 5).tolist()
+        if "ours" in outputs and "d_pn2" in outputs:
+            ours, pn2 = outputs["ours"].extra["all"], outputs["d_pn2"].extra["all"]
+            pick = rng.permutation(len(ours))[:PR_SAMPLES]
+            labels = [bool(s) for s, _ in check([ours[i] for i in pick])]
+            result["pr"] = {"stable": labels,
+                            "d": [round(ours[i].score, 5) for i in pick],
+                            "d_pn2": [round(pn2[i].score, 5) for i in pick]}
+    result["seconds"] = {"predict": round(predict_seconds, 3),
+                         "total": round(time.perf_counter() - start, 3)}
+    return result
+
+
+def _weights(config: EvaluationConfig) -> Path | None:
+    return Path(config.weights) if config.weights else None
+
+
+def result_path(out: Path, name: str) -> Path:
+    return Path(out) / "objects" / f"{safe_name(name)}.json"
+
+
+def _missing_methods(out: Path, name: str, methods: tuple[str, ...]) -> list[str]:
+    path = result_path(out, name)
+    if not path.is_file():
+        return list(methods)
+    done = json.loads(path.read_text())["methods"]
+    return [m for m in methods if m not in done]
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(config: EvaluationConfig) -> None:
+    import torch
+    torch.set_num_threads(1)
+    _WORKER["runner"] = MethodRunner(list(config.methods), _weights(config),
+                                     prediction_config(config.noises, config.seed),
+                                     config.select)
+
+
+def _evaluate_into(record: ObjectRecord, config: EvaluationConfig, out: Path,
+                   methods: list[str]) -> str:
+    runner = _WORKER.get("runner")
+    result = evaluate_object(record, config, runner, methods)
+    path = result_path(out, record.obj.name)
+    if path.is_file():      # methods added to an earlier run: keep the finished ones
+        old = json.loads(path.read_text())
+        old["methods"].update(result["methods"])
+        old["d_to"].update(result["d_to"])
+        old.setdefault("pr", result.get("pr"))
+        result = old
+    write_json_atomic(path, result)
+    return record.obj.name
+
+
+def evaluate_objects(records: list[ObjectRecord], config: EvaluationConfig, out: Path,
+                     workers: int = 1, show_progress: bool = True) -> list[dict]:
+    """Evaluate every record not yet finished in ``out``; return all per-object results."""
+    out = Path(out)
+    (out / "objects").mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", asdict(config))
+    todo = [(r, m) for r in records
+            if (m := _missing_methods(out, r.obj.name, config.methods))]
+    bar = tqdm(total=len(records), initial=len(records) - len(todo), unit="object",
+               desc="evaluate", disable=not show_progress)
+    try:
+        if workers <= 1:
+            _worker_init(config)
+            for record, methods in todo:
+                _evaluate_into(record, config, out, methods)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(workers, initializer=_worker_init,
+                                     initargs=(config,)) as pool:
+                running = {pool.submit(_evaluate_into, r, config, out, m) for r, m in todo}
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        future.result()
+                        bar.update(1)
+    finally:
+        bar.close()
+    return [json.loads(result_path(out, r.obj.name).read_text()) for r in records]
