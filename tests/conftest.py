@@ -53,3 +53,16 @@ def tiny_dataset(tmp_path_factory, solids):
                   Recipe(drops=80, placements=24, observations=2, seed=0),
                   show_progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def weights_folder(tiny_dataset, tmp_path_factory):
+    """G, R and D trained for two steps: enough to exercise files and the CLI."""
+    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.stages import SampleSizes
+    root = tmp_path_factory.mktemp("weights")
+    for stage in ("generator", "refiner", "discriminator"):
+        config = TrainConfig(stage=stage, epochs=1, steps_per_epoch=2, batch_size=2,
+                             validation_batches=1, sizes=SampleSizes(points=256))
+        Trainer(config, tiny_dataset, root / stage).run()
+    return root

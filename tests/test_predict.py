@@ -102,19 +102,6 @@ def test_placements_move_the_cloud_onto_the_table(untrained, box_cloud, refine):
     assert {p.type for p in prediction.placements} == set(range(len(prediction.types())))
 
 
-@pytest.fixture(scope="module")
-def weights_folder(tiny_dataset, tmp_path_factory):
-    """G, R and D trained for two steps: enough to exercise files and the CLI."""
-    from stableplace.training.loop import TrainConfig, Trainer
-    from stableplace.training.stages import SampleSizes
-    root = tmp_path_factory.mktemp("weights")
-    for stage in ("generator", "refiner", "discriminator"):
-        config = TrainConfig(stage=stage, epochs=1, steps_per_epoch=2, batch_size=2,
-                             validation_batches=1, sizes=SampleSizes(points=256))
-        Trainer(config, tiny_dataset, root / stage).run()
-    return root
-
-
 def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, solids,
                                                                 tmp_path):
     import json
