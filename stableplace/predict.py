@@ -35,7 +35,7 @@ class PredictConfig:
     noises: int = 1024                 # G's outputs per cloud (paper: 1024)
     points: int = 1024                 # points fed to the networks
     duplicate_deg: float = 3.0         # G outputs whose gravity directions are closer than
-    max_orientations: int = 128        # this are refined once; at most this many go to R, D
+    max_orientations: int = 64         # this are refined once; at most this many go to R, D
     score_threshold: float = SCORE_THRESHOLD
     batch_size: int = 64               # orientations per R / D batch
     bandwidth: float = DEFAULT_BANDWIDTH
