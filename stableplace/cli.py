@@ -94,6 +94,27 @@ def dataset_build(
     typer.echo(f"{len(manifest['objects'])} objects in {out}")
 
 
+@dataset_app.command("label-refined")
+def dataset_label_refined(
+        data: Path = typer.Argument(..., help="Dataset folder (training objects)."),
+        weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
+                                                          "(default: the bundled weights)."),
+        per_object: int = typer.Option(32, help="Refined placements labelled per object."),
+        seed: int = typer.Option(0, help="Seed."),
+        workers: int = typer.Option(1, help="Worker processes."),
+        quiet: bool = typer.Option(False, help="No progress bar.")):
+    """Label R's own outputs on training objects by simulation: D's hard negatives."""
+    from stableplace.dataset.refined import label_dataset
+    if min(per_object, workers) < 1:
+        raise StableplaceError("--per-object and --workers must be positive")
+    if not (data / "manifest.json").is_file():
+        raise StableplaceError(f"{data}: not a stableplace dataset folder (no manifest.json)")
+    summary = label_dataset(data, weights, per_object, seed, workers, not quiet)
+    share = summary["stable"] / max(summary["placements"], 1)
+    typer.echo(f"{summary['labelled']} objects labelled, {summary['placements']} placements, "
+               f"{100 * share:.1f} % stable -> {data / 'refined'}")
+
+
 @dataset_app.command("info")
 def dataset_info(path: Path = typer.Argument(..., help="Dataset folder or object .h5 file."),
                  as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")):
@@ -243,6 +264,8 @@ def train_command(
         steps_per_epoch: int = typer.Option(200, help="Optimiser steps per epoch."),
         batch_size: int = typer.Option(16, help="Samples per step."),
         points: int = typer.Option(1024, help="Points per input cloud."),
+        refined_share: float = typer.Option(0.0, help="discriminator: share of samples from "
+                                            "R's labelled outputs (dataset label-refined)."),
         learning_rate: float = typer.Option(1e-3, help="Adam learning rate."),
         checkpoint_every: int = typer.Option(50, help="Steps between checkpoints."),
         seed: int = typer.Option(0, help="Seed of weights, samples and noise."),
@@ -260,7 +283,8 @@ def train_command(
     config = TrainConfig(stage=stage, variant=variant, preset=preset, epochs=epochs,
                          steps_per_epoch=steps_per_epoch, batch_size=batch_size,
                          learning_rate=learning_rate, checkpoint_every=checkpoint_every,
-                         seed=seed, device=device, sizes=SampleSizes(points=points))
+                         seed=seed, device=device,
+                         sizes=SampleSizes(points=points, refined_share=refined_share))
     trainer = Trainer(config, data, out)
     bar = tqdm(total=epochs * steps_per_epoch, initial=0, disable=quiet, unit="step",
                desc=f"{stage}/{variant}")

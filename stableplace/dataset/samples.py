@@ -131,13 +131,25 @@ def placed_input(object_points: np.ndarray, plane_side: int = 16) -> np.ndarray:
 
 
 def discriminator_sample(record: ObjectRecord, rng: np.random.Generator, points: int = 1024,
-                         plane_side: int = 16, jitter: float = 0.0) -> dict[str, np.ndarray]:
-    """A placed cloud and its label, balanced: half resting drops with a random yaw
-    (stable), half the simulator's unstable touching placements (``placements/``)."""
+                         plane_side: int = 16, jitter: float = 0.0, refined_share: float = 0.0
+                         ) -> dict[str, np.ndarray]:
+    """A placed cloud and its label.
+
+    With probability ``refined_share`` (when the record has them) one of R's own labelled
+    outputs, the hard cases (:mod:`stableplace.dataset.refined`); otherwise balanced: half
+    resting drops with a random yaw (stable), half the simulator's unstable touching
+    placements (``placements/``).
+    """
     index = int(rng.integers(record.observation_count))
     local, _ = object_cloud(record, index, points, rng, jitter)
     placements = record.placements
-    if rng.random() < 0.5 or len(placements["stable"]) == 0:
+    refined = record.refined
+    if refined is not None and len(refined["stable"]) and rng.random() < refined_share:
+        pick = int(rng.integers(len(refined["stable"])))
+        rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ quat_to_matrix(
+            refined["quat"][pick])
+        label = int(refined["stable"][pick])
+    elif rng.random() < 0.5 or len(placements["stable"]) == 0:
         rotation = resting_rotations(record, 1, rng)[0][0]
         rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ rotation
         label = 1

@@ -67,6 +67,8 @@ class ObjectRecord:
     placements: dict[str, np.ndarray]
     observations: dict[str, np.ndarray]
     surface: dict[str, np.ndarray]
+    #: R's labelled outputs (:mod:`stableplace.dataset.refined`), stored beside the file.
+    refined: dict[str, np.ndarray] | None = None
 
     @property
     def observation_count(self) -> int:

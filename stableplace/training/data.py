@@ -33,6 +33,9 @@ def load_records(data: Path, split: str = "train") -> tuple[list[ObjectRecord], 
                and np.any(r.drops["type"] >= 0)]
     if not records:
         raise DatasetError(f"{data}: no {split} objects with observations and placement types")
+    from stableplace.dataset.refined import load_refined
+    for record in records:
+        record.refined = load_refined(data, record.obj.name)
     validation = [r for r in records if is_validation(r.obj.name)]
     training = [r for r in records if not is_validation(r.obj.name)]
     if not validation:

@@ -32,6 +32,7 @@ class SampleSizes:
     noises: int = 64          # generated rotations per G sample while training
     plane_side: int = 16      # table grid of D's input (side × side points)
     jitter: float = 0.002     # Gaussian point noise, share of the object's extent
+    refined_share: float = 0.0  # D: share of samples from R's labelled outputs, if stored
 
 
 class GeneratorStage:
@@ -116,7 +117,8 @@ class DiscriminatorStage:
 
     def make_sample(self, record, rng: np.random.Generator) -> dict:
         return samples.discriminator_sample(record, rng, self.sizes.points,
-                                            self.sizes.plane_side, self.sizes.jitter)
+                                            self.sizes.plane_side, self.sizes.jitter,
+                                            self.sizes.refined_share)
 
     def loss(self, model, batch: dict, generator: torch.Generator | None):
         logits = model(batch["points"])

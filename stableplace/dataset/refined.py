@@ -1,0 +1,143 @@
+"""D's hard negatives: R's own outputs on training objects, labelled by simulation.
+
+D must tell stable from unstable among the placements R actually proposes (issue #4,
+paper Sec. IV-A), which look much more alike than random touching placements. For each
+training object the current G and R run on one stored observation; ``count`` of the
+refined placements, drawn at random, are re-simulated (10° / 2 cm) and kept with their
+label, stable or not, as object orientations.
+
+Files: ``DATA/refined/<object>.npz`` (``quat`` (K, 4) xyzw object orientations,
+``stable`` (K,) bool), each written atomically, and ``DATA/refined/info.json`` (which
+weights, how many per object). A rerun skips finished objects.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from stableplace.dataset.storage import (ObjectRecord, object_files, read_object, safe_name,
+                                         write_json_atomic)
+from stableplace.geometry.rotations import matrix_to_quat
+
+REFINED_DIR = "refined"
+
+
+def refined_path(data: Path, name: str) -> Path:
+    return Path(data) / REFINED_DIR / f"{safe_name(name)}.npz"
+
+
+def load_refined(data: Path, name: str) -> dict[str, np.ndarray] | None:
+    path = refined_path(data, name)
+    if not path.is_file():
+        return None
+    with np.load(path) as f:
+        return {"quat": f["quat"], "stable": f["stable"].astype(bool)}
+
+
+def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count: int
+                 ) -> dict[str, np.ndarray]:
+    """``count`` refined placements of one object with their simulated labels."""
+    import torch
+
+    from stableplace.predict import placed_object_pose, prune_orientations
+    from stableplace.sim.stability import check_placement
+    from stableplace.sim.world import World
+    index = int(rng.integers(record.observation_count))
+    cloud, rotation_in, position_in = record.observation(index)
+    with torch.no_grad():
+        points, centroid, radius = pipeline.normalised_input(cloud)
+        generated = pipeline.generate(points)
+        generated = generated[prune_orientations(generated, pipeline.config.duplicate_deg,
+                                                 pipeline.config.max_orientations)]
+        total, translation, placed = pipeline.place(points, generated)
+    placements = pipeline.placements(generated, total, translation,
+                                     torch.zeros(len(generated)), centroid, radius)
+    chosen = [placements[i] for i in rng.permutation(len(placements))[:count]]
+    quats, stable = [], []
+    with World() as world:
+        body = world.add_object(record.obj)
+        for placement in chosen:
+            rotation, position = placed_object_pose(placement, centroid, rotation_in,
+                                                    position_in)
+            stable.append(check_placement(world, body, rotation, position).stable)
+            quats.append(matrix_to_quat(rotation))
+    return {"quat": np.asarray(quats, dtype=np.float32).reshape(-1, 4),
+            "stable": np.asarray(stable, dtype=bool)}
+
+
+def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+_PIPELINE: dict = {}
+
+
+def _init(weights: str | None) -> None:
+    import torch
+
+    from stableplace.predict import Pipeline
+    from stableplace.weights import load_pipeline
+    torch.set_num_threads(1)
+    _PIPELINE["pipeline"] = Pipeline(load_pipeline(Path(weights) if weights else None))
+
+
+def _label_one(path: Path, data: Path, count: int, seed: int) -> tuple[str, int, int]:
+    import zlib
+    record = read_object(path)
+    rng = np.random.default_rng([seed, zlib.crc32(record.obj.name.encode())])
+    arrays = label_record(record, _PIPELINE["pipeline"], rng, count)
+    _save(refined_path(data, record.obj.name), arrays)
+    return record.obj.name, int(arrays["stable"].sum()), len(arrays["stable"])
+
+
+def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed: int = 0,
+                  workers: int = 1, show_progress: bool = True) -> dict:
+    """Label ``count`` refined placements of every training-split object of a dataset."""
+    data = Path(data)
+    files = object_files(data)
+    todo = []
+    for path in files:
+        record = read_object(path)
+        if (record.obj.split in ("train", "custom") and record.observation_count > 0
+                and not refined_path(data, record.obj.name).is_file()):
+            todo.append(path)
+    write_json_atomic(data / REFINED_DIR / "info.json",
+                      {"weights": str(weights) if weights else "bundled", "per_object": count,
+                       "seed": seed, "note": "validation objects are labelled too; "
+                                             "training never sees them"})
+    bar = tqdm(total=len(todo), unit="object", desc="label", disable=not show_progress)
+    stable = total = 0
+    try:
+        if workers <= 1:
+            _init(str(weights) if weights else None)
+            for path in todo:
+                _, s, n = _label_one(path, data, count, seed)
+                stable, total = stable + s, total + n
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(workers, initializer=_init,
+                                     initargs=(str(weights) if weights else None,)) as pool:
+                running = {pool.submit(_label_one, p, data, count, seed) for p in todo}
+                while running:
+                    finished, running = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        _, s, n = future.result()
+                        stable, total = stable + s, total + n
+                        bar.update(1)
+    finally:
+        bar.close()
+    return {"labelled": len(todo), "placements": total, "stable": stable}
