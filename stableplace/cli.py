@@ -167,6 +167,7 @@ def predict_command(
         verify: bool = typer.Option(False, help="Re-simulate each placement (mesh input)."),
         seed: int = typer.Option(0, help="Seed of the observation and the noises."),
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
+        report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
@@ -189,10 +190,14 @@ def predict_command(
             "placements": [p.to_dict() for p in prediction.placements],
             "types": prediction.types(),
             "timings": {k: round(v, 4) for k, v in prediction.timings.items()}}
+    stable = None
     if verify and obj is not None:
-        for entry, stable in zip(data["placements"], verify_placements(
-                obj, prediction, rotation_in, position_in)):
-            entry["stable"] = bool(stable)
+        stable = verify_placements(obj, prediction, rotation_in, position_in)
+        for entry, ok in zip(data["placements"], stable):
+            entry["stable"] = bool(ok)
+    if report is not None:
+        _write_predict_report(report, source, cloud, prediction, obj,
+                              None if obj is None else (rotation_in, position_in), stable)
     if out is not None:
         from stableplace.dataset.storage import write_json_atomic
         write_json_atomic(out, data)
@@ -201,6 +206,21 @@ def predict_command(
     else:
         typer.echo(f"{len(prediction.placements)} placements in {len(data['types'])} types"
                    + (f" -> {out}" if out else ""))
+
+
+def _write_predict_report(path: Path, source: Path, cloud, prediction, obj, pose_in,
+                          stable) -> None:
+    import tempfile
+
+    from stableplace.html_report import HtmlReport
+    from stableplace.report_sections import (observation_section, prediction_section,
+                                             timings_section)
+    report = HtmlReport(f"stableplace predict: {source.name}")
+    with tempfile.TemporaryDirectory() as images:
+        observation_section(report, cloud, Path(images), str(source))
+        prediction_section(report, prediction, Path(images), obj, pose_in, stable)
+        timings_section(report, prediction.timings)
+        report.write(path)
 
 
 # -- evaluate -----------------------------------------------------------------------------

@@ -69,6 +69,7 @@ class Prediction:
     rejected: list[Placement]            # below the threshold, by decreasing score
     centroid: np.ndarray
     timings: dict[str, float]
+    input_points: np.ndarray | None = field(default=None, repr=False)  # the world-frame cloud
 
     def types(self) -> list[dict]:
         """Per type: id, count, best score, mean gravity direction (input frame)."""
@@ -243,6 +244,7 @@ class Pipeline:
         prediction = self.select(placements, centroid)
         timings["types"] = time.perf_counter() - start
         prediction.timings = timings
+        prediction.input_points = cloud.points
         return prediction
 
     @staticmethod

@@ -52,3 +52,31 @@ def render_placement(obj: RigidObject, rotation: np.ndarray, position: np.ndarra
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def render_cloud(points: np.ndarray, path: Path, title: str = "", size_px: int = 360,
+                 max_points: int = 4000) -> Path:
+    """Scatter a world-frame point cloud (coloured by height) over the table to a PNG file."""
+    points = np.asarray(points)
+    if len(points) > max_points:   # evenly thinned: the picture, not the data
+        points = points[np.linspace(0, len(points) - 1, max_points).astype(int)]
+    fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(points[:, 0], points[:, 1], points[:, 2], c=points[:, 2], s=1.5,
+               cmap="viridis", depthshade=False)
+    centre = points.mean(axis=0)
+    half = 0.6 * np.ptp(points, axis=0).max()
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(max(0.0, centre[2] - half), max(0.0, centre[2] - half) + 2 * half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=28, azim=-60)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.subplots_adjust(0, 0, 1, 0.93)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -173,4 +173,6 @@ def write_report(results: list[dict], methods: list[str], out: Path, config: dic
     (out / "tables.tex").write_text(
         table_latex(summary, "accuracy", "The Accuracy of Predicted Placements") + "\n\n" +
         table_latex(summary, "diversity", "The Diversity of Predicted Placements") + "\n")
+    from stableplace.report_sections import evaluation_report
+    evaluation_report(out, summary)
     return summary
