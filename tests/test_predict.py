@@ -130,6 +130,17 @@ def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, 
                              text=True)
     assert printed.returncode == 0, printed.stderr
     assert "stable" not in json.loads(printed.stdout)["placements"][0]
+    npy = tmp_path / "box.npy"
+    np.save(npy, cloud.points)
+    urdf = tmp_path / "box.urdf"
+    urdf.write_text('<robot name="box"><link name="base"><collision><geometry>'
+                    '<mesh filename="box.obj" scale="1 1 1"/></geometry></collision>'
+                    '</link></robot>')
+    for source in (npy, urdf):
+        other = subprocess.run([*cli, str(source), *common, "--json"], capture_output=True,
+                               text=True)
+        assert other.returncode == 0, other.stderr
+        assert json.loads(other.stdout)["placements"]
     refused = subprocess.run([*cli, str(ply), *common, "--verify"], capture_output=True,
                              text=True)
     assert refused.returncode == 2 and refused.stderr.startswith("error:")
