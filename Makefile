@@ -10,7 +10,7 @@ TRAIN_DATA ?= data/train
 WEIGHTS ?= stableplace/data/weights
 TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 100 --batch-size 16 --seed 0 --threads 1 --quiet
 
-.PHONY: demo test venv bench clean train-data weights
+.PHONY: demo test venv browser bench clean train-data weights
 
 venv: $(STAMP)
 
@@ -26,7 +26,13 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/stableplace demo -o $(DEMO_OUT)
 
-test: $(STAMP)
+# The report tests open HTML in headless Chromium (Debian's package).
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+browser:
+	command -v chromium >/dev/null || { $(SUDO) apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends chromium; }
+
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q -x --durations=15
 
 bench: $(STAMP)
