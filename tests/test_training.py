@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from stableplace.dataset.storage import object_files, read_object
+from stableplace.errors import StableplaceError
 from stableplace.training.loop import load_model
 from stableplace.training.stages import SampleSizes, make_stage
 
@@ -146,3 +147,21 @@ def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
     with open(out / "log.csv") as f:
         steps = [int(r["step"]) for r in csv.DictReader(f) if r["split"] == "train"]
     assert steps == sorted(steps)
+
+
+def test_init_from_starts_at_another_runs_weights(tiny_dataset, tmp_path):
+    from stableplace.training.loop import TrainConfig, Trainer
+    first = TrainConfig(stage="discriminator", epochs=1, steps_per_epoch=1, batch_size=2,
+                        validation_batches=1, sizes=SIZES)
+    Trainer(first, tiny_dataset, tmp_path / "first").run()
+    trained, _ = load_model(tmp_path / "first")
+    tuned = Trainer(TrainConfig(stage="discriminator", epochs=1, steps_per_epoch=1,
+                                batch_size=2, validation_batches=1, sizes=SIZES, seed=5,
+                                init_from=str(tmp_path / "first")), tiny_dataset,
+                    tmp_path / "tuned")
+    for a, b in zip(tuned.model.state_dict().values(), trained.state_dict().values()):
+        assert torch.equal(a, b)
+    with pytest.raises(StableplaceError, match="not a generator"):
+        Trainer(TrainConfig(stage="generator", epochs=1, steps_per_epoch=1, batch_size=2,
+                            sizes=SIZES, init_from=str(tmp_path / "first")),
+                tiny_dataset, tmp_path / "wrong")

@@ -45,6 +45,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     sizes: SampleSizes = field(default_factory=SampleSizes)
+    init_from: str | None = None      # a trained folder of the same stage to start from
 
     def __post_init__(self):
         if self.preset not in PRESETS:
@@ -115,6 +116,19 @@ class Trainer:
         self.fingerprint = data_fingerprint(self.data)
         self.step = 0
         self.generator = torch.Generator(device=self.device)
+        if config.init_from:
+            self._initialise(Path(config.init_from))
+
+    def _initialise(self, folder: Path) -> None:
+        """Start from another run's weights (fine-tuning); its architecture must match."""
+        other, other_config = load_model(folder, str(self.device))
+        if (other_config.stage, other_config.variant, other_config.preset) != (
+                self.config.stage, self.config.variant, self.config.preset):
+            raise StableplaceError(f"{folder} holds a {other_config.stage}/"
+                                   f"{other_config.variant} ({other_config.preset}), not a "
+                                   f"{self.config.stage}/{self.config.variant} "
+                                   f"({self.config.preset})")
+        self.model.load_state_dict(other.state_dict())
 
     # -- files ------------------------------------------------------------------------------
     def _write_config(self) -> None:
