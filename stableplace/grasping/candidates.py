@@ -1,0 +1,235 @@
+"""Antipodal grasp candidates on an object's point cloud, in the object frame.
+
+Grasp frame (= the Panda's TCP frame, :mod:`stableplace.regrasp.scene`): origin midway
+between the two contact points (or up to ``GraspConfig.depths`` behind it along the
+approach, so that the contacts sit nearer the fingertips), z the approach direction (from the hand towards the
+object), y the closing axis (the line through the contacts), x = y × z. A grasp is the 4×4
+pose of that frame in the *object* frame, so it stays valid wherever the object is placed:
+its world pose in a placement (R, t) is T(R, t) · grasp.
+
+Candidates are pairs of cloud points whose outward normals oppose along the line joining
+them within a friction cone, not farther apart than the open hand allows, each with several
+approach directions perpendicular to the closing axis (both signs of the closing axis: the
+hand is symmetric, but while it holds the object the two are different hand poses).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stableplace.geometry.pointcloud import estimate_normals
+
+#: Widest grasp: the Panda hand opens 0.08 m; 5 mm a side stays free for pose errors.
+MAX_WIDTH = 0.07
+HAND_OPENING = 0.08
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    max_width: float = MAX_WIDTH
+    min_width: float = 0.004
+    friction_deg: float = 15.0     # half-angle of the cone around the contact line
+    cloud_points: int = 1500       # the cloud is subsampled to this many points first
+    anchors: int = 400             # points tried as the first contact
+    pairs: int = 160               # antipodal pairs kept, spread out (diverse_subset)
+    approaches: int = 12           # evenly spread approaches per pair and closing sign
+    #: How far the contacts lie in front of the TCP, towards the fingertips: the Panda's
+    #: pads span about −9 … +6 mm around it, and on flat parts lying on the table only
+    #: the fingertips can reach the sides without touching the table.
+    depths: tuple[float, ...] = (0.0, 0.005)
+    normal_neighbours: int = 16
+    probe_points: int = 400        # cloud points the hand's boxes are checked against
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One candidate: TCP pose in the object frame, opening width and the two contacts."""
+
+    index: int
+    pose: np.ndarray       # (4, 4) object frame
+    width: float           # metres between the contacts
+    contacts: np.ndarray   # (2, 3) object frame
+
+    @property
+    def opening(self) -> float:
+        """How far the hand opens before closing on this grasp (width + 2 cm, ≤ 8 cm)."""
+        from stableplace.grasping.hand import pregrasp_opening
+        return float(pregrasp_opening(self.width))
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.pose[:3, 2]
+
+    @property
+    def closing(self) -> np.ndarray:
+        return self.pose[:3, 1]
+
+    def to_dict(self) -> dict:
+        return {"index": self.index, "pose": np.round(self.pose, 8).tolist(),
+                "width": round(self.width, 6), "contacts": np.round(self.contacts, 8).tolist()}
+
+
+def antipodal_pairs(points: np.ndarray, normals: np.ndarray, rng: np.random.Generator,
+                    config: GraspConfig) -> np.ndarray:
+    """Index pairs (i, j) of antipodal points: (P, 2), at most ``config.pairs`` of them.
+
+    With outward normals and d the unit vector from i to j, i is antipodal to j when
+    n_i·d ≤ −cos(cone) and n_j·d ≥ cos(cone).
+    """
+    cosine = np.cos(np.deg2rad(config.friction_deg))
+    anchors = rng.choice(len(points), min(config.anchors, len(points)), replace=False)
+    delta = points[None, :, :] - points[anchors, None, :]          # (A, N, 3)
+    distance = np.linalg.norm(delta, axis=-1)
+    direction = delta / np.maximum(distance, 1e-12)[..., None]
+    ok = (distance >= config.min_width) & (distance <= config.max_width)
+    ok &= np.einsum("ak,ank->an", normals[anchors], direction) <= -cosine
+    ok &= np.einsum("nk,ank->an", normals, direction) >= cosine
+    first, second = np.nonzero(ok)
+    pairs = np.stack([anchors[first], second], axis=1)
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2)
+    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+    pairs = pairs[outermost(points, pairs)]
+    return pairs[diverse_subset(pair_features(points, pairs), config.pairs, rng)]
+
+
+def outermost(points: np.ndarray, pairs: np.ndarray, pad_radius: float = 0.008,
+              finger_thickness: float = 0.025, margin: float = 0.002, chunk: int = 512
+              ) -> np.ndarray:
+    """(P,) mask of pairs that closing fingers really reach: no cloud point lies beyond a
+    contact, along the closing line, within a pad's reach of it (else the fingers stop
+    on that point first, e.g. pairs across a bore)."""
+    keep = np.ones(len(pairs), dtype=bool)
+    for start in range(0, len(pairs), chunk):
+        block = pairs[start:start + chunk]
+        a, b = points[block[:, 0]], points[block[:, 1]]
+        center, half = (a + b) / 2.0, np.linalg.norm(b - a, axis=1) / 2.0
+        axis = (b - a) / (2.0 * half[:, None])
+        rel = points[None] - center[:, None]
+        along = np.einsum("pnk,pk->pn", rel, axis)
+        radial = np.linalg.norm(rel - along[..., None] * axis[:, None], axis=-1)
+        beyond = (np.abs(along) > half[:, None] + margin) & \
+            (np.abs(along) < half[:, None] + finger_thickness) & (radial < pad_radius)
+        keep[start:start + chunk] = ~beyond.any(axis=1)
+    return keep
+
+
+def pair_features(points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(P, 6) features of contact pairs: centre (in units of the cloud's radius) and the
+    sign-free closing axis, so that distances compare where and along what a pair grips."""
+    first, second = points[pairs[:, 0]], points[pairs[:, 1]]
+    radius = max(float(np.linalg.norm(points - points.mean(axis=0), axis=1).max()), 1e-9)
+    axis = second - first
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    # a and −a are the same line: pick the sign that makes the largest component positive.
+    axis *= np.sign(axis[np.arange(len(axis)), np.argmax(np.abs(axis), axis=1)])[:, None]
+    return np.hstack([(first + second) / 2.0 / radius, axis])
+
+
+def diverse_subset(features: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``count`` rows spread out by farthest-point sampling from a random start.
+
+    Plain random subsets miss rare but important pairs (the short end faces of a T-nut,
+    the few pairs high enough above the table in some placement).
+    """
+    if len(features) <= count:
+        return np.arange(len(features))
+    chosen = [int(rng.integers(len(features)))]
+    distance = np.linalg.norm(features - features[chosen[0]], axis=1)
+    for _ in range(count - 1):
+        chosen.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.linalg.norm(features - features[chosen[-1]], axis=1))
+    return np.array(chosen)
+
+
+def grasp_frames(center: np.ndarray, closing: np.ndarray, approaches: np.ndarray
+                 ) -> np.ndarray:
+    """(A, 4, 4) TCP poses at ``center`` with y = ``closing`` and z = each approach
+    (unit vectors perpendicular to the closing axis)."""
+    y = closing / np.linalg.norm(closing)
+    poses = np.tile(np.eye(4), (len(approaches), 1, 1))
+    poses[:, :3, 0] = np.cross(y, approaches)
+    poses[:, :3, 1] = y
+    poses[:, :3, 2] = approaches
+    poses[:, :3, 3] = center
+    return poses
+
+
+def approach_directions(closing: np.ndarray, count: int, offset: float,
+                        downs: np.ndarray | None = None, fractions=(0.2, 0.35, 0.5, 0.65, 0.8),
+                        max_pair_angle_deg: float = 135.0) -> np.ndarray:
+    """Unit approaches perpendicular to ``closing``: ``count`` evenly spread ones, plus,
+    given the object-frame gravity directions of the placement types (``downs``), targeted
+    ones.
+
+    A grasp's approach tilt in a placement is the angle between its object-frame approach
+    and that placement's gravity direction u. A grasp shared by two types must be steep
+    in both, so the useful approaches lie on the arc between the projections of u_j and u_k
+    onto the plane of approaches: a few fractions of each such arc are added, and each
+    projection itself (straight down in that type).
+    """
+    y = closing / np.linalg.norm(closing)
+    helper = np.eye(3)[np.argmin(np.abs(y))]
+    e1 = np.cross(y, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(y, e1)
+    angles = list(offset + 2 * np.pi * np.arange(count) / count)
+    if downs is not None:
+        flat = [np.arctan2(d @ e2, d @ e1) for d in downs
+                if np.linalg.norm(d - (d @ y) * y) > 0.3]
+        angles += flat
+        for i, a in enumerate(flat):
+            for b in flat[i + 1:]:
+                gap = (b - a + np.pi) % (2 * np.pi) - np.pi
+                if 1e-3 < abs(gap) <= np.deg2rad(max_pair_angle_deg):
+                    angles += [a + f * gap for f in fractions]
+    angles = np.asarray(angles)
+    return np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2
+
+
+def sample_grasps(points: np.ndarray, rng: np.random.Generator,
+                  config: GraspConfig | None = None, downs: np.ndarray | None = None
+                  ) -> list[Grasp]:
+    """Antipodal grasp candidates from an object-frame cloud (its normals are estimated,
+    oriented away from the centroid), pruned by the box model of the hand against the
+    cloud: the open hand must hold no cloud point, and the contacts must be the outermost
+    points under the finger pads (else the fingers would close on something else).
+
+    Args:
+        downs: (T, 3) object-frame gravity directions of the placement types the grasps
+            are for; adds the targeted approaches of :func:`approach_directions`.
+    """
+    from stableplace.grasping.hand import hand_clear_of_cloud, pregrasp_opening
+    config = config or GraspConfig()
+    points = np.asarray(points, dtype=float)
+    if len(points) > config.cloud_points:
+        points = points[rng.choice(len(points), config.cloud_points, replace=False)]
+    normals = estimate_normals(points, k=config.normal_neighbours)
+    poses, widths, contact_list = [], [], []
+    for i, j in antipodal_pairs(points, normals, rng, config):
+        contacts = points[[i, j]]
+        center = contacts.mean(axis=0)
+        width = float(np.linalg.norm(contacts[1] - contacts[0]))
+        for sign in (1.0, -1.0):
+            closing = sign * (contacts[1] - contacts[0])
+            offset = rng.uniform(0.0, 2 * np.pi / config.approaches)
+            frames = grasp_frames(center, closing,
+                                  approach_directions(closing, config.approaches, offset, downs))
+            for depth in config.depths:
+                shifted = frames.copy()
+                shifted[:, :3, 3] -= depth * frames[:, :3, 2]
+                poses.append(shifted)
+                widths += [width] * len(shifted)
+                contact_list += [contacts] * len(shifted)
+    if not poses:
+        return []
+    poses = np.concatenate(poses)
+    widths = np.asarray(widths)
+    probe = points[rng.choice(len(points), min(len(points), config.probe_points),
+                              replace=False)]
+    keep = hand_clear_of_cloud(poses, probe, pregrasp_opening(widths)) & \
+        hand_clear_of_cloud(poses, probe, widths + 0.004)
+    return [Grasp(n, poses[k], float(widths[k]), contact_list[k])
+            for n, k in enumerate(np.flatnonzero(keep))]

@@ -1,0 +1,158 @@
+"""Which grasp candidates the Panda can execute on an object in a given pose on the table.
+
+A grasp (TCP pose in the object frame) is feasible for an object pose (R, t) when, in this
+order (cheapest first, each stage counted in :class:`FeasibilityReport`):
+
+1. its approach direction points down by at least ``90° − max_tilt`` (else the hand would
+   come from under the table's horizon);
+2. the box model of the hand, open to the grasp's width + 2 cm, (:mod:`stableplace.grasping.hand`) stays above the table;
+3. inverse kinematics reaches the TCP pose within joint limits (random restarts, checked by
+   forward kinematics, :meth:`Scene.solve_ik`);
+4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
+   (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`);
+5. the approach pose (``approach_distance`` back along the approach) and the lift pose
+   (``lift_height`` straight up) are reachable close to the grasp configuration and free of
+   collisions, and the approach→grasp joint segment too.
+
+The same configurations serve both ways: pick = approach → grasp → lift, place = lift →
+grasp → retreat to the approach pose.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stableplace.grasping.candidates import Grasp
+from stableplace.grasping.hand import hand_lowest_height
+from stableplace.regrasp.scene import Scene, tcp_pose_for
+
+
+@dataclass(frozen=True)
+class FeasibilityConfig:
+    max_tilt_deg: float = 80.0          # approach angle from straight down
+    table_clearance: float = 0.0        # hand boxes above the table (pre-filter), metres
+    approach_distance: float = 0.08
+    lift_height: float = 0.10
+    ik_restarts: int = 1                # random restarts after the seeds and HOME
+    max_joint_jump: float = 1.2         # rad: approach/lift must stay near the grasp solution
+    table_margin: float = 0.0005        # PyBullet's check of the real meshes
+    object_margin: float = 0.0
+
+
+@dataclass(frozen=True)
+class GraspSolution:
+    """Joint configurations (7 arm angles) of one feasible grasp in one object pose."""
+
+    grasp: int
+    q_approach: np.ndarray
+    q_grasp: np.ndarray
+    q_lift: np.ndarray
+    tilt: float                         # approach angle from straight down, radians
+
+    def to_dict(self) -> dict:
+        return {"grasp": self.grasp, "tilt_deg": round(float(np.rad2deg(self.tilt)), 3),
+                **{name: np.round(getattr(self, name), 6).tolist()
+                   for name in ("q_approach", "q_grasp", "q_lift")}}
+
+
+@dataclass
+class FeasibilityReport:
+    solutions: dict[int, GraspSolution]
+    rejected: Counter = field(default_factory=Counter)   # reason → count
+
+    def summary(self) -> str:
+        parts = [f"{n} {reason}" for reason, n in self.rejected.most_common()]
+        return f"{len(self.solutions)} feasible" + (f" ({', '.join(parts)})" if parts else "")
+
+
+def approach_tilts(grasps: list[Grasp], rotation: np.ndarray) -> np.ndarray:
+    """(G,) angle between each grasp's world approach direction and straight down."""
+    approach_z = np.array([g.pose[:3, 2] for g in grasps]) @ rotation[2]
+    return np.arccos(np.clip(-approach_z, -1.0, 1.0))
+
+
+def prefilter(grasps: list[Grasp], rotation: np.ndarray, position: np.ndarray,
+              config: FeasibilityConfig | None = None) -> tuple[np.ndarray, Counter]:
+    """Stages 1–2 for all grasps at once: a (G,) mask and the rejection counts."""
+    config = config or FeasibilityConfig()
+    rejected: Counter = Counter()
+    if not grasps:
+        return np.zeros(0, dtype=bool), rejected
+    rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+    poses = np.array([g.pose for g in grasps])
+    steep = approach_tilts(grasps, rotation) <= np.deg2rad(config.max_tilt_deg)
+    openings = np.array([g.opening for g in grasps])
+    clear = hand_lowest_height(poses, rotation, position, openings) \
+        >= config.table_clearance
+    rejected["approach too flat"] = int(np.sum(~steep))
+    rejected["hand hits the table"] = int(np.sum(steep & ~clear))
+    return steep & clear, rejected
+
+
+def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
+                    position: np.ndarray, rng: np.random.Generator,
+                    config: FeasibilityConfig | None = None,
+                    worth: np.ndarray | None = None) -> FeasibilityReport:
+    """Grasps feasible on the object at (rotation, position); see the module docstring.
+
+    ``scene`` must hold the object's obstacle (:meth:`Scene.set_obstacle`); it is moved to
+    the pose. ``worth`` (a (G,) mask) limits the expensive stages 3–5 to grasps the caller
+    can use; the others count as "not needed". The robot's joint state is left changed.
+    """
+    config = config or FeasibilityConfig()
+    passed, rejected = prefilter(grasps, rotation, position, config)
+    report = FeasibilityReport({}, rejected)
+    if not grasps:
+        return report
+    if worth is not None:
+        report.rejected["not needed"] = int(np.sum(passed & ~worth))
+        passed &= worth
+    rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+    scene.set_obstacle_pose(rotation, position)
+    tilts = approach_tilts(grasps, rotation)
+    seeds: list[np.ndarray] = []
+    bodies = (scene.obstacle,)
+    for index in np.flatnonzero(passed):
+        grasp = grasps[index]
+        tcp_rotation, tcp = tcp_pose_for(rotation, position, grasp.pose)
+        scene.set_fingers(grasp.opening)
+        q_grasp = scene.solve_ik(tcp_rotation, tcp, rng, seeds=seeds[-1:],
+                                 restarts=config.ik_restarts)
+        if q_grasp is None:
+            report.rejected["IK failed"] += 1
+            continue
+        if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
+            report.rejected["arm collides at the grasp"] += 1
+            continue
+        seeds.append(q_grasp)
+        q_approach = _nearby(scene, tcp_rotation, tcp - config.approach_distance
+                             * tcp_rotation[:, 2], q_grasp, rng, config, bodies)
+        if q_approach is None or scene.path_collision(q_approach, q_grasp, bodies, step=0.1,
+                                                      table_margin=config.table_margin):
+            report.rejected["approach pose unreachable"] += 1
+            continue
+        # Lifted, the object moves with the hand: only the table matters.
+        q_lift = _nearby(scene, tcp_rotation, tcp + np.array([0, 0, config.lift_height]),
+                         q_grasp, rng, config, ())
+        if q_lift is None:
+            report.rejected["lift pose unreachable"] += 1
+            continue
+        report.solutions[grasp.index] = GraspSolution(grasp.index, q_approach, q_grasp,
+                                                      q_lift, float(tilts[index]))
+    return report
+
+
+def _nearby(scene: Scene, rotation: np.ndarray, position: np.ndarray, q_near: np.ndarray,
+            rng: np.random.Generator, config: FeasibilityConfig, bodies: tuple
+            ) -> np.ndarray | None:
+    """An IK solution near ``q_near`` (so that the joint-space segment between them stays
+    close to the Cartesian one), collision-free, or None."""
+    q = scene.solve_ik(rotation, position, rng, seeds=(q_near,), restarts=0)
+    if q is None or np.max(np.abs(q - q_near)) > config.max_joint_jump:
+        return None
+    if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
+        return None
+    return q

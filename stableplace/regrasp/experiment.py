@@ -1,0 +1,102 @@
+"""The flipping experiment (paper Sec. V-B): constrained flip tasks on unseen objects.
+
+A task: the object rests in a random initial placement (a drop, then a random yaw and a
+random xy in front of the robot); the goal is the predicted type farthest from it ("flip").
+It counts as *constrained* when the planner finds no single pick-and-place that solves it;
+unconstrained draws are redrawn (up to ``draws`` times) and counted. The robot plans with
+the predicted placements and executes in simulation.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stableplace.errors import StableplaceError
+from stableplace.geometry.rotations import rotation_about_z
+from stableplace.objects.catalog import catalog_entries, make_part
+from stableplace.observation import observe
+from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    tasks: int = 1                   # constrained tasks per object
+    draws: int = 4                   # initial placements tried per task
+    xy_range: float = 0.05           # m, half-width of the initial xy square
+    source: str = "predicted"
+    regrasp: RegraspConfig = field(default_factory=RegraspConfig)
+
+
+def test_objects(objects: str, per_category: int = 2) -> list:
+    """``"test"``: ``per_category`` unseen parts of every test category; or a comma list
+    of ``category[:seed]``."""
+    if objects == "test":
+        return [make_part(c, s, "test") for c, _, s in catalog_entries("test", per_category)]
+    parts = []
+    for item in objects.split(","):
+        name, _, seed = item.strip().partition(":")
+        parts.append(make_part(name, int(seed or 0), "test"))
+    if not parts:
+        raise StableplaceError("no objects given")
+    return parts
+
+
+def draw_task(obj, rng: np.random.Generator, xy_range: float, observe_seed: int):
+    """Cloud and pose of the object at a random placement (a drop, random yaw and xy)."""
+    cloud, rotation, position = observe(obj, seed=observe_seed)
+    yaw = rotation_about_z(rng.uniform(-np.pi, np.pi))
+    shift = np.array([*rng.uniform(-xy_range, xy_range, 2), 0.0])
+    # Moving the object and its cloud together is observing it there.
+    new_rotation, new_position = yaw @ rotation, yaw @ position + shift
+    world = cloud.transformed(yaw, shift)
+    points = (cloud.points - position) @ rotation       # object frame
+    return world, points, new_rotation, new_position
+
+
+def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[dict]:
+    results = []
+    for task in range(config.tasks):
+        record = {"object": obj.name, "category": obj.category, "task": task,
+                  "unconstrained_draws": 0}
+        for draw in range(config.draws):
+            start = time.perf_counter()
+            cloud, points, rotation, position = draw_task(
+                obj, rng, config.xy_range, observe_seed=int(rng.integers(2**31)))
+            try:
+                types = placement_types(config.source, obj, cloud, rotation, position,
+                                        noises=config.regrasp.noises)
+            except StableplaceError as error:
+                record.update(success=False, reason=str(error), steps=0,
+                              time=round(time.perf_counter() - start, 2))
+                break
+            result = run_regrasp(obj, points, types, rotation, position, "flip", rng,
+                                 execute=True, config=config.regrasp, only_constrained=True)
+            if result.get("one_step") and result["one_step"]["possible"]:
+                record["unconstrained_draws"] += 1
+                continue
+            record.update(success=bool(result.get("success")), reason=result.get("reason", ""),
+                          steps=result.get("steps", 0), types=len(types),
+                          planned_steps=len(result["plan"]["steps"]) if result.get("plan")
+                          else None,
+                          time=round(time.perf_counter() - start, 2),
+                          timings=result["timings"])
+            break
+        else:
+            record.update(success=None, reason="every draw was solvable in one step",
+                          steps=0)
+        results.append(record)
+    return results
+
+
+def summarize(records: list[dict]) -> dict:
+    counted = [r for r in records if r.get("success") is not None]
+    done = [r for r in counted if r["success"]]
+    return {"tasks": len(counted), "successes": len(done),
+            "success_rate": round(len(done) / len(counted), 4) if counted else None,
+            "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
+            "mean_time_s": round(float(np.mean([r["time"] for r in counted])), 2)
+            if counted else None,
+            "failures": sorted({r["reason"] for r in counted if not r["success"]})}

@@ -1,0 +1,135 @@
+"""The manipulation graph: placements are nodes, shared grasps are edges (networkx).
+
+Nodes are object poses on the table (object frame → world): the initial placement as
+observed, and each placement type at sampled yaws and table positions. Two nodes are joined
+when at least one grasp is feasible in both (:mod:`stableplace.grasping.shared`); the edge
+keeps those grasps, best first. A plan is a shortest path (fewest pick-and-place steps) from
+the initial node to any node of the goal type.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from stableplace.errors import StableplaceError
+from stableplace.geometry.rotations import rotation_about_z
+from stableplace.grasping.candidates import Grasp
+from stableplace.grasping.feasibility import (FeasibilityConfig, GraspSolution,
+                                              feasible_grasps)
+from stableplace.grasping.shared import shared_grasps
+from stableplace.regrasp.placements import PlacementType
+from stableplace.regrasp.scene import Scene
+
+INITIAL = 0
+
+
+class PlanningError(StableplaceError):
+    """No plan: no feasible or shared grasp, or no path to the goal type."""
+
+
+@dataclass
+class Node:
+    id: int
+    type: int                 # placement type id (the initial node: its closest type)
+    rotation: np.ndarray
+    position: np.ndarray
+    feasible: dict[int, GraspSolution] = field(default_factory=dict, repr=False)
+    report: str = ""
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "type": self.type,
+                "rotation": np.round(self.rotation, 8).tolist(),
+                "position": np.round(self.position, 8).tolist(),
+                "feasible_grasps": len(self.feasible), "feasibility": self.report}
+
+
+def sample_nodes(types: list[PlacementType], positions: list, yaws: int,
+                 rng: np.random.Generator, first_id: int = 1) -> list[Node]:
+    """Every type at ``yaws`` evenly spaced yaws (random common offset) at each xy."""
+    nodes = []
+    for placement_type in types:
+        offset = rng.uniform(0.0, 2 * np.pi / yaws)
+        for xy in positions:
+            for k in range(yaws):
+                rotation = rotation_about_z(offset + 2 * np.pi * k / yaws) @ \
+                    placement_type.rotation
+                position = np.array([xy[0], xy[1], placement_type.height])
+                nodes.append(Node(first_id + len(nodes), placement_type.id, rotation, position))
+    return nodes
+
+
+class ManipulationGraph:
+    """Nodes with their feasible grasps and the shared-grasp edges between them."""
+
+    def __init__(self, scene: Scene, grasps: list[Grasp],
+                 feasibility: FeasibilityConfig | None = None):
+        self.scene = scene
+        self.grasps = grasps
+        self.feasibility = feasibility or FeasibilityConfig()
+        self.nodes: dict[int, Node] = {}
+        self.graph = nx.Graph()
+
+    def add(self, node: Node, rng: np.random.Generator, worth: np.ndarray | None = None,
+            limit: int | None = None) -> None:
+        """Evaluate a node's grasps (only those in ``worth``, at most ``limit`` of them, drawn
+        with ``rng``) and join it to every node it shares a grasp with.
+
+        Adding the same node object again adds the newly checked grasps to its feasible
+        ones; another node with an existing id replaces it (the object's actual pose before
+        a replan).
+        """
+        same = self.nodes.get(node.id) is node
+        if node.id in self.nodes and not same:
+            self.graph.remove_node(node.id)
+        if worth is not None and limit is not None and worth.sum() > limit:
+            keep = rng.choice(np.flatnonzero(worth), limit, replace=False)
+            worth = np.zeros_like(worth)
+            worth[keep] = True
+        report = feasible_grasps(self.scene, self.grasps, node.rotation, node.position, rng,
+                                 self.feasibility, worth=worth)
+        if same:
+            node.feasible.update(report.solutions)
+            node.report = f"{node.report}; {report.summary()}"
+        else:
+            node.feasible, node.report = report.solutions, report.summary()
+        self.nodes[node.id] = node
+        self.graph.add_node(node.id, type=node.type)
+        for other in self.nodes.values():
+            if other.id == node.id:
+                continue
+            common = shared_grasps(node.feasible, other.feasible)
+            if common:
+                self.graph.add_edge(node.id, other.id, grasps=common)
+
+    def edge_grasps(self, a: int, b: int) -> list[int]:
+        return self.graph.edges[a, b]["grasps"] if self.graph.has_edge(a, b) else []
+
+    def goal_nodes(self, goal_type: int) -> list[int]:
+        return [n.id for n in self.nodes.values() if n.type == goal_type and n.id != INITIAL]
+
+    def one_step_goals(self, goal_type: int, start: int = INITIAL) -> list[int]:
+        """Goal-type nodes one shared grasp away from ``start``."""
+        return [g for g in self.goal_nodes(goal_type) if self.graph.has_edge(start, g)]
+
+    def shortest_path(self, goal_type: int, start: int = INITIAL) -> list[int]:
+        """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
+        saying why there is none."""
+        if start in self.goal_nodes(goal_type):
+            return [start]
+        if not self.nodes[start].feasible:
+            raise PlanningError(f"no feasible grasp in the initial placement "
+                                f"({self.nodes[start].report})")
+        goals = self.goal_nodes(goal_type)
+        if not any(self.nodes[g].feasible for g in goals):
+            raise PlanningError(f"no feasible grasp in any placement of goal type {goal_type}")
+        lengths = nx.single_source_shortest_path_length(self.graph, start)
+        reachable = [g for g in goals if g in lengths]
+        if not reachable:
+            raise PlanningError(
+                f"no shared grasp leads to goal type {goal_type}: {len(lengths) - 1} of "
+                f"{len(self.nodes) - 1} placements are reachable from the initial one")
+        best = min(reachable, key=lambda g: (lengths[g], g))
+        return nx.shortest_path(self.graph, start, best)

@@ -1,0 +1,231 @@
+"""Regrasp planning: from the object's pose to a placement of the goal type.
+
+Two levels, because IK for every grasp in every sampled placement costs minutes:
+
+1. Type graph. Stages 1–2 of the feasibility check (approach steep enough, hand box above
+   the table) depend on a placement's rotation only up to a yaw, so they are evaluated once
+   per placement type (and for the initial pose) for all grasp candidates. Two types are
+   joined when some grasp passes them in both: a necessary condition for a shared grasp.
+2. Manipulation graph (:mod:`stableplace.regrasp.graph`). Along the shortest type sequences
+   from the initial placement to the goal type, each type is instantiated at sampled yaws
+   and table positions, and the grasps that can link it to its neighbours in the sequence
+   get the full check (IK with restarts, FK check, collisions of the whole arm, approach and
+   lift poses). The plan is the shortest node path; its edges are shared grasps only.
+
+All poses are object frame → world; grasps are TCP poses in the object frame
+(:mod:`stableplace.grasping.candidates`).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from stableplace.geometry.rotations import angle_between, gravity_direction
+from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
+from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
+from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
+from stableplace.regrasp.placements import PlacementType, closest_type
+from stableplace.regrasp.scene import Scene
+
+INIT_GROUP = "initial"
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    yaws: int = 6                        # sampled yaws per type and table position
+    positions: tuple = ()                # xy of placement nodes; () = the initial xy
+    max_steps: int = 4
+    type_paths: int = 6                  # type sequences tried, shortest first
+    grasps_per_node: int = 150           # full checks per node at most (drawn at random)
+    type_tolerance_deg: float = 15.0     # "in the goal type": gravity directions this close
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
+
+
+@dataclass
+class Step:
+    """One pick-and-place: pick in ``pick`` with ``grasp``, place as ``place``."""
+
+    pick: Node
+    place: Node
+    grasp: Grasp
+    pick_solution: GraspSolution
+    place_solution: GraspSolution
+
+    def to_dict(self) -> dict:
+        return {"grasp": self.grasp.to_dict(),
+                "pick": {"node": self.pick.id, "type": self.pick.type,
+                         "object_rotation": np.round(self.pick.rotation, 8).tolist(),
+                         "object_position": np.round(self.pick.position, 8).tolist(),
+                         "joints": self.pick_solution.to_dict()},
+                "place": {"node": self.place.id, "type": self.place.type,
+                          "object_rotation": np.round(self.place.rotation, 8).tolist(),
+                          "object_position": np.round(self.place.position, 8).tolist(),
+                          "joints": self.place_solution.to_dict()}}
+
+
+@dataclass
+class Plan:
+    goal_type: int
+    steps: list[Step]
+    one_step: dict            # {"possible": bool, "reason": str}
+    type_sequence: list
+
+    def to_dict(self) -> dict:
+        return {"goal_type": self.goal_type, "one_step": self.one_step,
+                "type_sequence": self.type_sequence,
+                "steps": [step.to_dict() for step in self.steps]}
+
+
+class RegraspPlanner:
+    """Grasp candidates, type graph and manipulation graph of one object.
+
+    Args:
+        points: the observed cloud in the object frame (grasps and the planning obstacle,
+            its convex hull, come from it: the planner never sees the mesh).
+        types: the placement types to plan with (predicted, or an oracle's).
+    """
+
+    def __init__(self, points: np.ndarray, types: list[PlacementType], rng: np.random.Generator,
+                 config: PlannerConfig | None = None):
+        if not types:
+            raise PlanningError("no placement types to plan with")
+        self.config = config or PlannerConfig()
+        self.types = {t.id: t for t in types}
+        self.rng = rng
+        self.scene = Scene()
+        self.scene.set_obstacle(points)
+        self.grasps = sample_grasps(points, rng, self.config.grasp,
+                                    downs=np.array([t.down for t in types]))
+        if not self.grasps:
+            raise PlanningError("no antipodal grasp fits the hand on this object")
+        self.graph = ManipulationGraph(self.scene, self.grasps, self.config.feasibility)
+        self.masks = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
+                      for t in types}
+        self._nodes_of_type: dict[int, list[Node]] = {}
+        self._evaluated: dict[int, np.ndarray] = {}
+        self._next_id = INITIAL + 1
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def _prefilter(self, rotation, position) -> np.ndarray:
+        return prefilter(self.grasps, rotation, position, self.config.feasibility)[0]
+
+    # -- types ------------------------------------------------------------------------
+    def type_of(self, rotation: np.ndarray) -> tuple[int, float]:
+        """Closest placement type of an object rotation and the angle (radians) to it."""
+        return closest_type(list(self.types.values()), rotation)
+
+    def in_type(self, rotation: np.ndarray, type_id: int) -> bool:
+        angle = angle_between(gravity_direction(rotation), self.types[type_id].down)
+        return bool(angle <= np.deg2rad(self.config.type_tolerance_deg))
+
+    def type_graph(self, initial_mask: np.ndarray) -> nx.Graph:
+        """Groups (the initial pose and each type) joined where a grasp passes both."""
+        graph = nx.Graph()
+        masks = {INIT_GROUP: initial_mask, **self.masks}
+        graph.add_nodes_from(masks)
+        for (a, ma), (b, mb) in itertools.combinations(masks.items(), 2):
+            common = int(np.sum(ma & mb))
+            if common:
+                graph.add_edge(a, b, grasps=common)
+        return graph
+
+    # -- nodes ------------------------------------------------------------------------
+    def _nodes(self, type_id: int, xy) -> list[Node]:
+        if type_id not in self._nodes_of_type:
+            positions = list(self.config.positions) or [tuple(xy)]
+            nodes = sample_nodes([self.types[type_id]], positions, self.config.yaws, self.rng,
+                                 first_id=self._next_id)
+            self._next_id += len(nodes)
+            self._nodes_of_type[type_id] = nodes
+        return self._nodes_of_type[type_id]
+
+    def _evaluate(self, node: Node, worth: np.ndarray) -> None:
+        """Full feasibility checks of the grasps in ``worth`` not yet tried on ``node``
+        (at most ``grasps_per_node`` per call; the others count as tried)."""
+        done = self._evaluated.get(node.id)
+        if done is None:
+            done = np.zeros(len(self.grasps), dtype=bool)
+        elif not (worth & ~done).any():
+            return
+        self.graph.add(node, self.rng, worth=worth & ~done, limit=self.config.grasps_per_node)
+        self._evaluated[node.id] = done | worth
+
+    # -- planning ---------------------------------------------------------------------
+    def plan(self, rotation: np.ndarray, position: np.ndarray, goal_type: int,
+             max_steps: int | None = None) -> Plan:
+        """The fewest pick-and-place steps from the object at (rotation, position) to a
+        placement of ``goal_type``; raises :class:`PlanningError` saying why there is none.
+        An object already in the goal type gets an empty plan."""
+        if goal_type not in self.types:
+            raise PlanningError(f"unknown goal type {goal_type}; types: "
+                                f"{', '.join(map(str, sorted(self.types)))}")
+        max_steps = self.config.max_steps if max_steps is None else max_steps
+        rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+        initial_type, _ = self.type_of(rotation)
+        initial = Node(INITIAL, initial_type, rotation, position)
+        self._evaluated.pop(INITIAL, None)
+        initial_mask = self._prefilter(rotation, position)
+        groups = self.type_graph(initial_mask)
+        direct = groups.has_edge(INIT_GROUP, goal_type)
+        one_step = {"possible": False, "reason": "no grasp candidate is steep enough and "
+                    "clear of the table in both the initial and the goal placements"}
+        if self.in_type(rotation, goal_type):
+            return Plan(goal_type, [], {"possible": True, "reason": "already in goal type"},
+                        [INIT_GROUP])
+        masks = {INIT_GROUP: initial_mask, **self.masks}
+        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
+        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        last_error = PlanningError(
+            f"no sequence of placement types links the initial placement to goal type "
+            f"{goal_type} (no grasp passes the geometric checks in two consecutive ones)")
+        if not nx.has_path(groups, INIT_GROUP, goal_type):
+            raise last_error
+        paths = itertools.islice(nx.shortest_simple_paths(groups, INIT_GROUP, goal_type),
+                                 self.config.type_paths)
+        for path in paths:
+            if len(path) - 1 > max_steps:
+                break
+            self._evaluate(initial, masks[path[1]] & initial_mask)
+            for k, group in enumerate(path[1:], start=1):
+                worth = masks[path[k - 1]] & masks[group]
+                if k + 1 < len(path):
+                    worth |= masks[path[k + 1]] & masks[group]
+                for node in self._nodes(group, position[:2]):
+                    self._evaluate(node, worth & masks[group])
+            if direct and path == [INIT_GROUP, goal_type]:
+                goals = self.graph.one_step_goals(goal_type)
+                one_step = {"possible": bool(goals),
+                            "reason": f"{len(goals)} goal placements share a grasp with the "
+                                      f"initial one" if goals else
+                                      "no goal placement shares a feasible grasp with the "
+                                      "initial one (IK, collisions)"}
+            try:
+                nodes = self.graph.shortest_path(goal_type)
+            except PlanningError as error:
+                last_error = error
+                continue
+            if len(nodes) - 1 > max_steps:
+                continue
+            return Plan(goal_type, self._steps(nodes), one_step,
+                        [INIT_GROUP] + [self.graph.nodes[n].type for n in nodes[1:]])
+        raise last_error
+
+    def _steps(self, nodes: list[int]) -> list[Step]:
+        steps = []
+        for a, b in zip(nodes, nodes[1:]):
+            grasp_index = self.graph.edge_grasps(a, b)[0]
+            pick, place = self.graph.nodes[a], self.graph.nodes[b]
+            steps.append(Step(pick, place, self.grasps_by_index[grasp_index],
+                              pick.feasible[grasp_index], place.feasible[grasp_index]))
+        return steps
+
+    @property
+    def grasps_by_index(self) -> dict[int, Grasp]:
+        return {g.index: g for g in self.grasps}

@@ -1,0 +1,73 @@
+"""What the CLI's ``regrasp`` and ``evaluate-regrasp`` commands call."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stableplace.errors import StableplaceError
+
+
+def load_source(source, scale: float = 1.0):
+    """A RigidObject from a mesh/URDF path or a catalog category (its test part 0)."""
+    from stableplace.objects.catalog import get_category, make_part
+    from stableplace.observation import as_object
+    path = Path(source)
+    if path.exists():
+        return as_object(path, scale)
+    name, _, seed = str(source).partition(":")
+    category = get_category(name)          # raises UnknownNameError with the known names
+    split = "test" if "test" in category.splits else "train"
+    return make_part(name, int(seed or 0), split)
+
+
+def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
+                   noises=1024, seed=0, scale=1.0, out: Path | None = None) -> dict:
+    from stableplace.dataset.storage import write_json_atomic
+    from stableplace.observation import observe
+    from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
+    obj = load_source(source, scale)
+    cloud, rotation, position = observe(obj, seed=seed)
+    points = (cloud.points - position) @ rotation
+    types = placement_types(placements, obj, cloud, rotation, position, noises=noises,
+                            seed=seed)
+    data = run_regrasp(obj, points, types, rotation, position, goal,
+                       np.random.default_rng(seed), execute=execute, gui=gui,
+                       config=RegraspConfig(noises=noises))
+    data["input"] = str(source)
+    data["placements"] = placements
+    if data.get("plan") is None:
+        data["summary"] = f"no plan: {data['reason']}"
+    else:
+        steps = len(data["plan"]["steps"])
+        one = data["one_step"]
+        data["summary"] = (f"{steps}-step plan to type {data['goal_type']} "
+                           f"(one step {'possible' if one['possible'] else 'impossible'})")
+        if execute:
+            data["summary"] += (f"; executed {data.get('steps', 0)} steps: "
+                                + ("success" if data.get("success") else
+                                   f"failed ({data['reason']})"))
+    if out is not None:
+        write_json_atomic(out, data)
+    return data
+
+
+def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
+                     out: Path | None = None) -> dict:
+    from stableplace.dataset.storage import write_json_atomic
+    from stableplace.regrasp.experiment import (ExperimentConfig, run_object, summarize,
+                                                test_objects)
+    from stableplace.regrasp.task import RegraspConfig
+    if tasks < 1 or per_category < 1:
+        raise StableplaceError("--tasks and --per-category must be at least 1")
+    config = ExperimentConfig(tasks=tasks, regrasp=RegraspConfig(noises=noises))
+    records = []
+    for index, obj in enumerate(test_objects(objects, per_category)):
+        records += run_object(obj, np.random.default_rng([seed, index]), config)
+        if out is not None:
+            write_json_atomic(out, {"records": records, "summary": summarize(records)})
+    data = {"records": records, "summary": summarize(records)}
+    if out is not None:
+        write_json_atomic(out, data)
+    return data

@@ -1,0 +1,217 @@
+"""The regrasping scene: one :class:`~stableplace.sim.world.World` with a Franka Panda beside
+the table.
+
+Frames (all right-handed, metres):
+
+* world: z up, the table is the plane z = 0 (DESIGN §1);
+* robot base: the Panda's ``panda_link0``, fixed at :data:`BASE_POSITION`, axes of the world;
+* TCP: the URDF's ``panda_grasptarget`` link, 0.105 m in front of the hand flange, between
+  the finger pads. Its z axis is the approach direction (out of the hand, towards the
+  fingertips) and its y axis the closing axis along which the fingers move; x = y × z.
+  :mod:`stableplace.grasping.candidates` defines grasps in exactly this frame.
+
+The scene composes a World (it never touches PyBullet's module-level client). It serves two
+purposes: a kinematic *planning* scene (joint states are reset, nothing is stepped, the object
+is an obstacle built from the observed cloud), and a dynamic *execution* scene (the real
+object, motors, stepping).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+import pybullet_data
+
+from stableplace.geometry.rotations import geodesic_distance, matrix_to_quat, pose_matrix
+from stableplace.sim.world import PhysicsConfig, World, _quiet_output
+
+PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
+#: Base beside the table, objects start near the world origin, 0.5 m in front of it: far
+#: enough that the arm must stretch (approach directions are limited to roughly 70° from
+#: vertical), near enough that top-down and tilted grasps are reachable.
+BASE_POSITION = (-0.5, 0.0, 0.0)
+ARM_JOINTS = tuple(range(7))
+FINGER_JOINTS = (9, 10)
+HAND_LINK = 8
+TCP_LINK = 11
+#: Links whose collisions with the table count (the base link stands on it).
+TABLE_CHECKED_LINKS = tuple(range(1, 12))
+#: A comfortable configuration above the table, used as the IK rest pose and start.
+HOME = np.array([0.0, -0.4, 0.0, -2.3, 0.0, 1.9, 0.785])
+ARM_EFFORT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
+MAX_OPENING = 0.08            # both fingers at their 0.04 m limit
+FINGER_FRICTION = 2.0         # × object friction 0.5 → 1.0, rubber-like pads
+IK_POSITION_TOLERANCE = 5e-3  # m, forward-kinematics check of every IK answer
+IK_ANGLE_TOLERANCE = np.deg2rad(5.0)
+
+
+@dataclass(frozen=True)
+class Limits:
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def clip(self, q: np.ndarray) -> np.ndarray:
+        return np.clip(q, self.lower, self.upper)
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        return rng.uniform(self.lower, self.upper)
+
+
+class Scene:
+    """A World (table z = 0) with the Panda and, optionally, one object or obstacle."""
+
+    def __init__(self, physics: PhysicsConfig | None = None, gui: bool = False,
+                 base_position=BASE_POSITION):
+        self.world = World(physics, gui=gui)
+        self.client = self.world.client
+        with _quiet_output():
+            self.robot = self.client.loadURDF(PANDA_URDF, list(base_position),
+                                              useFixedBase=True)
+        self.base_position = np.asarray(base_position, dtype=float)
+        info = [self.client.getJointInfo(self.robot, j) for j in ARM_JOINTS]
+        self.limits = Limits(np.array([i[8] for i in info]), np.array([i[9] for i in info]))
+        # IK needs null-space arrays over all movable joints (7 arm + 2 fingers).
+        self._ik_lower = list(self.limits.lower) + [0.0, 0.0]
+        self._ik_upper = list(self.limits.upper) + [0.04, 0.04]
+        self._ik_range = [u - l for l, u in zip(self._ik_lower, self._ik_upper)]
+        for finger in FINGER_JOINTS:
+            self.client.changeDynamics(self.robot, finger, lateralFriction=FINGER_FRICTION,
+                                       spinningFriction=1e-3)
+        # The real hand moves both fingers through one mechanism. Two independent
+        # force-limited fingers are in neutral balance: a held part drifts along the
+        # closing axis with both fingers. A gear constraint (ratio −1) couples them.
+        coupling = self.client.createConstraint(
+            self.robot, FINGER_JOINTS[0], self.robot, FINGER_JOINTS[1], pybullet.JOINT_GEAR,
+            [1, 0, 0], [0, 0, 0], [0, 0, 0])
+        self.client.changeConstraint(coupling, gearRatio=-1, erp=0.1, maxForce=50)
+        self.obstacle: int | None = None
+        self.set_arm(HOME)
+        self.set_fingers(MAX_OPENING)
+
+    # -- lifetime ---------------------------------------------------------------------
+    def close(self) -> None:
+        self.world.close()
+
+    def __enter__(self) -> Scene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- kinematic state -------------------------------------------------------------
+    def set_arm(self, q) -> None:
+        for joint, value in zip(ARM_JOINTS, q):
+            self.client.resetJointState(self.robot, joint, float(value), 0.0)
+
+    def set_fingers(self, opening: float) -> None:
+        half = float(np.clip(opening / 2.0, 0.0, 0.04))
+        for joint in FINGER_JOINTS:
+            self.client.resetJointState(self.robot, joint, half, 0.0)
+
+    def arm(self) -> np.ndarray:
+        return np.array([s[0] for s in self.client.getJointStates(self.robot, ARM_JOINTS)])
+
+    def opening(self) -> float:
+        return float(sum(s[0] for s in self.client.getJointStates(self.robot, FINGER_JOINTS)))
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rotation, position) of the TCP in the world, from forward kinematics."""
+        state = self.client.getLinkState(self.robot, TCP_LINK, computeForwardKinematics=True)
+        rotation = np.reshape(self.client.getMatrixFromQuaternion(state[5]), (3, 3))
+        return rotation, np.asarray(state[4])
+
+    def forward(self, q) -> tuple[np.ndarray, np.ndarray]:
+        self.set_arm(q)
+        return self.tcp_pose()
+
+    # -- inverse kinematics -----------------------------------------------------------
+    def solve_ik(self, rotation: np.ndarray, position: np.ndarray, rng: np.random.Generator,
+                 seeds=(), restarts: int = 3, iterations: int = 3) -> np.ndarray | None:
+        """Joint angles that put the TCP at (rotation, position), or None.
+
+        Tries the given seed configurations, then HOME, then ``restarts`` random ones. An
+        answer counts only when it lies within the joint limits and forward kinematics puts
+        the TCP within 5 mm and 5° of the target. PyBullet's damped least squares starts at
+        the current joint state, so each try resets the arm to its seed first and refines
+        its own answer ``iterations`` times.
+        """
+        quat = matrix_to_quat(rotation).tolist()
+        target = list(map(float, position))
+        starts = [np.asarray(s, dtype=float) for s in seeds] + [HOME]
+        starts += [self.limits.sample(rng) for _ in range(restarts)]
+        for start in starts:
+            q = start
+            for _ in range(iterations):
+                self.set_arm(q)
+                q = np.asarray(self.client.calculateInverseKinematics(
+                    self.robot, TCP_LINK, target, quat, lowerLimits=self._ik_lower,
+                    upperLimits=self._ik_upper, jointRanges=self._ik_range,
+                    restPoses=list(start) + [0.04, 0.04], maxNumIterations=100,
+                    residualThreshold=1e-6)[:7])
+            if np.any(q < self.limits.lower - 1e-6) or np.any(q > self.limits.upper + 1e-6):
+                continue
+            reached_rotation, reached = self.forward(q)
+            if (np.linalg.norm(reached - position) <= IK_POSITION_TOLERANCE
+                    and geodesic_distance(reached_rotation, rotation) <= IK_ANGLE_TOLERANCE):
+                return q
+        return None
+
+    # -- collisions --------------------------------------------------------------------
+    def set_obstacle(self, vertices: np.ndarray) -> None:
+        """Model the object for planning: the convex hull of ``vertices`` (object frame)
+        as a static body whose base frame is the object frame."""
+        if self.obstacle is not None:
+            self.client.removeBody(self.obstacle)
+        shape = self.client.createCollisionShape(pybullet.GEOM_MESH,
+                                                 vertices=np.asarray(vertices).tolist())
+        self.obstacle = self.client.createMultiBody(0.0, shape, basePosition=[0, 0, -1.0])
+
+    def set_obstacle_pose(self, rotation: np.ndarray, position: np.ndarray) -> None:
+        self.client.resetBasePositionAndOrientation(
+            self.obstacle, list(map(float, position)), matrix_to_quat(rotation).tolist())
+
+    def collision(self, bodies: tuple[int, ...] = (), margin: float = 0.0,
+                  table_margin: float = 0.0, ignore_fingers: bool = False) -> str | None:
+        """What the robot in its current joint state hits, or None.
+
+        Checks the links from ``panda_link1`` on against the table (with ``table_margin``)
+        and every link against ``bodies`` (with ``margin``), plus the hand against the
+        first links of the arm. ``ignore_fingers`` leaves finger contacts with ``bodies``
+        out (a closed grasp touches the object by design).
+        """
+        for point in self.client.getClosestPoints(self.robot, self.world.plane, table_margin):
+            if point[3] in TABLE_CHECKED_LINKS:
+                return f"link {point[3]} hits the table"
+        for body in bodies:
+            for point in self.client.getClosestPoints(self.robot, body, margin):
+                if ignore_fingers and point[3] in FINGER_JOINTS:
+                    continue
+                return f"link {point[3]} hits the object"
+        for link in (HAND_LINK, *FINGER_JOINTS):
+            for other in (0, 1, 2, 3):
+                if self.client.getClosestPoints(self.robot, self.robot, 0.0, link, other):
+                    return f"hand hits arm link {other}"
+        return None
+
+    def path_collision(self, q_from, q_to, bodies: tuple[int, ...] = (),
+                       step: float = 0.05, table_margin: float = 0.0) -> str | None:
+        """First collision along the straight joint-space segment, checked every ``step``
+        radians of the largest joint motion."""
+        q_from, q_to = np.asarray(q_from), np.asarray(q_to)
+        count = max(2, int(np.ceil(np.max(np.abs(q_to - q_from)) / step)) + 1)
+        for alpha in np.linspace(0.0, 1.0, count):
+            self.set_arm(q_from + alpha * (q_to - q_from))
+            hit = self.collision(bodies, table_margin=table_margin)
+            if hit is not None:
+                return hit
+        return None
+
+
+def tcp_pose_for(object_rotation: np.ndarray, object_position: np.ndarray,
+                 grasp_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World TCP pose of a grasp (4×4, object frame) on an object at the given pose."""
+    world = pose_matrix(object_rotation, object_position) @ grasp_pose
+    return world[:3, :3], world[:3, 3]

@@ -1,0 +1,93 @@
+"""Grasp candidates and their feasibility with the Panda: analytic invariants."""
+
+import numpy as np
+import pytest
+
+from stableplace.geometry.rotations import geodesic_distance
+from stableplace.grasping.candidates import (MAX_WIDTH, GraspConfig, antipodal_pairs,
+                                             sample_grasps)
+from stableplace.grasping.feasibility import feasible_grasps, prefilter
+from stableplace.geometry.pointcloud import estimate_normals
+from stableplace.regrasp.scene import Scene, tcp_pose_for
+
+BOX = np.array([0.03, 0.05, 0.04])     # side lengths, metres; 0.05 along y
+
+
+def box_surface(count: int, rng) -> np.ndarray:
+    """Points on the surface of a box centred at the origin."""
+    points = rng.uniform(-0.5, 0.5, (count, 3)) * BOX
+    axis = rng.integers(0, 3, count)
+    points[np.arange(count), axis] = np.sign(rng.standard_normal(count)) * BOX[axis] / 2
+    return points
+
+
+@pytest.fixture(scope="module")
+def box_points():
+    return box_surface(1500, np.random.default_rng(0))
+
+
+def test_antipodal_pairs_on_a_box_fit_the_hand_and_oppose(box_points):
+    normals = estimate_normals(box_points)
+    config = GraspConfig()
+    pairs = antipodal_pairs(box_points, normals, np.random.default_rng(1), config)
+    assert len(pairs) > 10
+    first, second = box_points[pairs[:, 0]], box_points[pairs[:, 1]]
+    width = np.linalg.norm(second - first, axis=1)
+    assert np.all(width <= MAX_WIDTH + 1e-9)
+    direction = (second - first) / width[:, None]
+    cone = np.cos(np.deg2rad(config.friction_deg))
+    assert np.all(np.abs(np.sum(normals[pairs[:, 0]] * direction, axis=1)) >= cone)
+    assert np.all(np.sum(normals[pairs[:, 0]] * normals[pairs[:, 1]], axis=1) <= -np.cos(
+        np.deg2rad(2 * config.friction_deg)))
+    # On a box, antipodal contacts lie on opposite faces: along its main axis the
+    # separation is that side of the box.
+    delta = np.abs(second - first)
+    axis = np.argmax(delta, axis=1)
+    assert np.all(np.abs(delta[np.arange(len(axis)), axis] - BOX[axis]) < 0.004)
+
+
+def test_grasp_frames_are_right_handed_with_y_through_the_contacts(box_points):
+    grasps = sample_grasps(box_points, np.random.default_rng(2), GraspConfig(pairs=12))
+    assert grasps
+    for grasp in grasps[::7]:
+        rotation = grasp.pose[:3, :3]
+        assert np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-9)
+        assert np.isclose(np.linalg.det(rotation), 1.0)
+        line = grasp.contacts[1] - grasp.contacts[0]
+        assert abs(abs(line @ grasp.closing) - np.linalg.norm(line)) < 1e-9
+        assert abs(grasp.approach @ grasp.closing) < 1e-9
+
+
+@pytest.fixture(scope="module")
+def scene(box_points):
+    with Scene() as s:
+        s.set_obstacle(box_points)
+        yield s
+
+
+def test_feasible_grasps_reach_their_pose_by_forward_kinematics(scene, box_points):
+    rng = np.random.default_rng(3)
+    grasps = sample_grasps(box_points, rng, GraspConfig(pairs=16, approaches=8))
+    rotation, position = np.eye(3), np.array([0.0, 0.0, BOX[2] / 2])
+    report = feasible_grasps(scene, grasps, rotation, position, rng)
+    assert report.solutions, report.summary()
+    by_index = {g.index: g for g in grasps}
+    for index, solution in list(report.solutions.items())[:10]:
+        target_rotation, target = tcp_pose_for(rotation, position, by_index[index].pose)
+        reached_rotation, reached = scene.forward(solution.q_grasp)
+        assert np.linalg.norm(reached - target) < 5e-3
+        assert geodesic_distance(reached_rotation, target_rotation) < np.deg2rad(5)
+        assert np.all(solution.q_grasp >= scene.limits.lower - 1e-9)
+        assert np.all(solution.q_grasp <= scene.limits.upper + 1e-9)
+        # The approach pose is the grasp pose backed off along the approach direction.
+        back_rotation, back = scene.forward(solution.q_approach)
+        assert np.linalg.norm(back - (target - 0.08 * target_rotation[:, 2])) < 5e-3
+
+
+def test_prefilter_rejects_approaches_from_below_the_table(box_points):
+    grasps = sample_grasps(box_points, np.random.default_rng(4), GraspConfig(pairs=16))
+    rotation, position = np.eye(3), np.array([0.0, 0.0, BOX[2] / 2])
+    passed, _ = prefilter(grasps, rotation, position)
+    upward = np.array([g.approach[2] > 0.2 for g in grasps])   # approach pointing up
+    assert passed.any()
+    assert not np.any(passed & upward)
