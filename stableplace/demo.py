@@ -1,12 +1,26 @@
-"""The demo job: what ``make demo`` runs on the bundled default part."""
+"""The demo job (``make demo``): observe a part, predict its placements, flip it with a Panda.
+
+Steps, each timed: make the part (catalog T-nut by default); find a *constrained* initial
+placement (a random drop whose flip one pick-and-place cannot do, shown by the planner);
+observe it with the simulated cameras; predict placements with the bundled weights and
+verify them in simulation; plan the flip over the predicted types and execute it; write
+``placements.json``, ``plan.json``, ``report.html`` (everything embedded) and
+``summary.json``.
+"""
 
 from __future__ import annotations
 
+import tempfile
+import time
 from pathlib import Path
 
-from stableplace.dataset.build import Recipe, build_record
-from stableplace.dataset.storage import object_path, summarize, write_json_atomic, write_object
-from stableplace.render import render_placement
+import numpy as np
+from tqdm import tqdm
+
+from stableplace.dataset.storage import write_json_atomic
+
+#: Initial placements tried until one is constrained (one pick-and-place cannot flip it).
+MAX_TRIES = 6
 
 
 def _load(object_: str, seed: int):
@@ -18,25 +32,141 @@ def _load(object_: str, seed: int):
     return make_part(object_, seed, "test")
 
 
-def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, drops: int = 1000) -> str:
-    """Build the ground truth of one part, render each placement type, write a summary.
+def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 1024,
+             show_progress: bool = True) -> str:
+    """Run the demo into ``out``; returns a short human-readable summary."""
+    from stableplace.observation import initial_placement
+    from stableplace.predict import Pipeline, PredictConfig, verify
+    from stableplace.regrasp.placements import predicted_types
+    from stableplace.regrasp.task import run_regrasp
+    from stableplace.sim.observe import ObservationConfig, observe_placement
 
-    Returns:
-        A short human-readable summary.
-    """
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    bar = tqdm(total=4, desc="demo", unit="step", disable=not show_progress)
+
+    def timed(name, start):
+        timings[name] = round(time.perf_counter() - start, 2)
+        bar.set_postfix_str(name)
+        bar.update(1)
+
+    start = time.perf_counter()
     obj = _load(object_, seed)
-    record = build_record(obj, Recipe(drops=drops, placements=50, observations=1, seed=seed))
-    path = object_path(out, obj.name)
-    write_object(path, record)
-    summary = summarize(record, path)
-    lines = [f"{obj.name}: {record.drop_count} drops, {record.type_count} placement types"]
-    for t in summary["types"]:
-        image = render_placement(obj, record.type_rotation(t["id"]), record.types["position"][t["id"]],
-                                 out / f"type_{t['id']:02d}.png",
-                                 title=f"type {t['id']}: {100 * t['frequency']:.1f} % of drops")
-        t["image"] = image.name
-        lines.append(f"  type {t['id']}: {100 * t['frequency']:5.1f} % of drops -> {image}")
+    pipeline = Pipeline(config=PredictConfig(noises=noises, seed=seed))
+    rng = np.random.default_rng(seed)
+    tries = []
+    for attempt in range(MAX_TRIES):
+        rotation_in, position_in = initial_placement(obj, rng)
+        cloud = observe_placement(obj, rotation_in, position_in, ObservationConfig(), rng)
+        prediction = pipeline.predict(cloud)
+        types = predicted_types(prediction, rotation_in, position_in)
+        plan = (run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
+                            rotation_in, position_in, "flip", np.random.default_rng(seed))
+                if len(types) > 1 else {"plan": None, "reason": "fewer than two types"})
+        tries.append({"attempt": attempt, "types": len(types),
+                      "one_step": (plan.get("one_step") or {}).get("possible"),
+                      "reason": plan.get("reason", "")})
+        if plan.get("plan") is not None and not plan["one_step"]["possible"]:
+            break
+    # Without a constrained, plannable start the last attempt is reported with its reason.
+    timed("observe, predict and plan", start)
+
+    start = time.perf_counter()
+    stable = verify(obj, prediction, rotation_in, position_in)
+    timed("verify placements", start)
+
+    start = time.perf_counter()
+    if len(types) > 1:
+        result = run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
+                             rotation_in, position_in, "flip", np.random.default_rng(seed),
+                             execute=True)
+    else:
+        result = {"plan": None, "one_step": None, "success": False,
+                  "reason": "the predictor found fewer than two placement types",
+                  "initial": None, "types": []}
+    timed("execute the flip", start)
+
+    start = time.perf_counter()
+    placements = {"object": obj.name, "centroid": prediction.centroid.round(8).tolist(),
+                  "placements": [{**p.to_dict(), "stable": bool(s)}
+                                 for p, s in zip(prediction.placements, stable)],
+                  "types": prediction.types()}
+    write_json_atomic(out / "placements.json", placements)
+    result["initial_attempts"] = tries
+    write_json_atomic(out / "plan.json", result)
+    report = _write_report(out / "report.html", obj, cloud, prediction, stable,
+                           (rotation_in, position_in), result, timings)
+    timed("report", start)
+    bar.close()
+    summary = {"object": obj.name, "types_predicted": len(prediction.types()),
+               "placements_kept": len(prediction.placements),
+               "placements_stable": int(np.sum(stable)),
+               "one_step_possible": (result.get("one_step") or {}).get("possible"),
+               "steps_executed": result.get("steps", 0), "success": result.get("success"),
+               "reason": result.get("reason", ""), "timings": timings,
+               "report": str(report)}
     write_json_atomic(out / "summary.json", summary)
-    lines.append(f"summary: {out / 'summary.json'}")
-    return "\n".join(lines)
+    outcome = ("flipped in {} steps".format(summary["steps_executed"]) if summary["success"]
+               else f"flip failed: {summary['reason']}")
+    constrained = {True: "one pick-and-place could flip it", False: "one pick-and-place "
+                   "cannot flip it", None: "no plan"}[summary["one_step_possible"]]
+    return "\n".join([
+        f"{obj.name}: {summary['placements_kept']} placements in "
+        f"{summary['types_predicted']} types, {summary['placements_stable']} verified stable",
+        f"{constrained}; {outcome}",
+        f"report: {report}"])
+
+
+def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, timings) -> Path:
+    from stableplace.html_report import HtmlReport
+    from stableplace.report_sections import (observation_section, prediction_section,
+                                             timings_section)
+    report = HtmlReport(f"stableplace demo: {obj.name}")
+    with tempfile.TemporaryDirectory() as work:
+        images = Path(work)
+        observation_section(report, cloud, images, f"catalog part {obj.name}, observed in "
+                                                   "a random initial placement")
+        prediction_section(report, prediction, images, obj, pose_in, stable)
+        regrasp_section(report, obj, result, images)
+        timings_section(report, {**timings, **{f"regrasp: {k}": v for k, v in
+                                               result.get("timings", {}).items()}})
+        return report.write(path)
+
+
+def regrasp_section(report, obj, result: dict, images: Path) -> None:
+    """The plan step by step: a frame at each pick and each place, and the outcome."""
+    from stableplace.regrasp.frames import FrameRenderer
+    from stableplace.regrasp.scene import HOME, MAX_OPENING
+    section = report.section("Regrasp plan", "regrasp")
+    one = result.get("one_step") or {}
+    section.paragraph(f"Goal: flip (type {result.get('goal_type')}). One pick-and-place: "
+                      f"{'possible' if one.get('possible') else 'impossible'}"
+                      f"{' — ' + one['reason'] if one.get('reason') else ''}.")
+    steps = result.get("executed") or (result.get("plan") or {}).get("steps", [])
+    with FrameRenderer(obj) as frames:
+        initial = result.get("initial")
+        if initial:
+            section.figure(frames.render(initial["rotation"], initial["position"], HOME,
+                                         MAX_OPENING, images / "initial.png"),
+                           f"initial placement, type {initial['type']}")
+        for index, step in enumerate(steps, 1):
+            for phase in ("pick", "place"):
+                node = step[phase]
+                width = step["grasp"].get("width", 0.0) if isinstance(step["grasp"], dict) else 0.0
+                image = frames.render(node["object_rotation"], node["object_position"],
+                                      node["joints"]["q_grasp"], width,
+                                      images / f"step{index}_{phase}.png")
+                section.figure(image, f"step {index}: {phase} in type {node['type']}")
+        if "final" in result:
+            final = result["final"]
+            section.figure(frames.render(final["rotation"], final["position"], HOME,
+                                         MAX_OPENING, images / "final.png"),
+                           f"final pose, type {final['type']}, "
+                           f"{final['angle_to_goal_deg']:.0f}° from the goal type")
+    if result.get("plan") is None:
+        section.paragraph(f"No plan: {result.get('reason')}", "bad")
+    elif "success" in result:
+        section.paragraph("Flip executed: " + ("success" if result["success"] else
+                                               f"failed — {result['reason']}"),
+                          "ok" if result["success"] else "bad")
