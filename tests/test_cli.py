@@ -1,4 +1,4 @@
-"""The catalog commands and the demo, run as a user runs them."""
+"""The catalog commands, run as a user runs them (the demo: tests/test_demo.py)."""
 
 import json
 import subprocess
@@ -33,12 +33,3 @@ def test_objects_make_writes_a_mesh_in_metres(tmp_path):
     assert 0.005 < part.extent < 0.2
 
 
-def test_demo_writes_types_and_pictures(tmp_path):
-    stdout = run("demo", "-o", tmp_path, "--drops", 120)
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["category"] == "t_nut" and summary["drops"] == 120
-    assert len(summary["types"]) >= 2
-    for t in summary["types"]:
-        image = tmp_path / t["image"]
-        assert image.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "placement types" in stdout
