@@ -11,6 +11,8 @@ Two steps (paper Sec. IV-A, DESIGN §1):
 
 from __future__ import annotations
 
+import warnings
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,7 +147,11 @@ def cluster_directions(down: np.ndarray, bandwidth: float | str = DEFAULT_BANDWI
     if bandwidth == "auto":
         bandwidth = float(np.clip(estimate_bandwidth(down, quantile=0.1, random_state=0),
                                   0.05, 0.5))
-    return MeanShift(bandwidth=float(bandwidth), bin_seeding=True).fit(down).labels_
+    with warnings.catch_warnings():
+        # With few, spread directions no bin holds enough of them; sklearn then seeds from
+        # the points themselves, which is the right fallback, and says so at every call.
+        warnings.filterwarnings("ignore", message="Binning data failed")
+        return MeanShift(bandwidth=float(bandwidth), bin_seeding=True).fit(down).labels_
 
 
 def placement_types(obj: RigidObject, rotations: np.ndarray, positions: np.ndarray,

@@ -39,8 +39,9 @@ def hull_placements(hull: trimesh.Trimesh, com: np.ndarray, centroid: np.ndarray
         to_hull: (A, b) with hull-frame q = A·p + b for world points p of the observation;
             None when the hull is already in the world frame.
     """
-    transforms, probabilities = trimesh.poses.compute_stable_poses(hull, center_mass=com,
-                                                                  n_samples=1)
+    with np.errstate(invalid="ignore"):   # trimesh's sqrt of a rounding −0 on flat facets
+        transforms, probabilities = trimesh.poses.compute_stable_poses(hull, center_mass=com,
+                                                                      n_samples=1)
     a, b = to_hull if to_hull is not None else (np.eye(3), np.zeros(3))
     out = []
     for transform, probability in zip(transforms, probabilities):
