@@ -38,11 +38,16 @@ def render_placement(obj: RigidObject, rotation: np.ndarray, position: np.ndarra
                                          facecolor=(0.85, 0.78, 0.65), edgecolor="none"))
     ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolor="none",
                                          zorder=1))
+    return _finish(fig, ax, centre, half, centre[2] - half, 22, title, path)
+
+
+def _finish(fig, ax, centre, half, z_low, elevation, title, path) -> Path:
+    """Frame a cube of side 2·half around ``centre`` (from ``z_low`` up) and save the PNG."""
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_zlim(z_low, z_low + 2 * half)
     ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=22, azim=-60)
+    ax.view_init(elev=elevation, azim=-60)
     ax.set_axis_off()
     if title:
         ax.set_title(title, fontsize=9)
@@ -66,17 +71,4 @@ def render_cloud(points: np.ndarray, path: Path, title: str = "", size_px: int =
                cmap="viridis", depthshade=False)
     centre = points.mean(axis=0)
     half = 0.6 * np.ptp(points, axis=0).max()
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.set_zlim(max(0.0, centre[2] - half), max(0.0, centre[2] - half) + 2 * half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=28, azim=-60)
-    ax.set_axis_off()
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.subplots_adjust(0, 0, 1, 0.93)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, centre, half, max(0.0, centre[2] - half), 28, title, path)
