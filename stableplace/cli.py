@@ -288,6 +288,8 @@ def train_command(
                                             "R's labelled outputs (dataset label-refined)."),
         init_from: Optional[Path] = typer.Option(None, help="Start from the weights of a "
                                                  "trained folder of the same stage."),
+        distributed: bool = typer.Option(False, help="One rank of a data-parallel run "
+                                         "under torchrun (DDP; gloo on CPU, nccl on GPU)."),
         learning_rate: float = typer.Option(1e-3, help="Adam learning rate."),
         checkpoint_every: int = typer.Option(50, help="Steps between checkpoints."),
         seed: int = typer.Option(0, help="Seed of weights, samples and noise."),
@@ -308,9 +310,13 @@ def train_command(
                          seed=seed, device=device,
                          sizes=SampleSizes(points=points, refined_share=refined_share),
                          init_from=str(init_from) if init_from else None)
-    trainer = Trainer(config, data, out)
-    bar = tqdm(total=epochs * steps_per_epoch, initial=0, disable=quiet, unit="step",
-               desc=f"{stage}/{variant}")
+    group = None
+    if distributed:
+        from stableplace.training.distributed import Distributed
+        group = Distributed.from_environment(device)
+    trainer = Trainer(config, data, out, group)
+    bar = tqdm(total=epochs * steps_per_epoch, initial=0, disable=quiet or not trainer.is_main,
+               unit="step", desc=f"{stage}/{variant}")
 
     def progress(step, total, loss):
         bar.n = step
@@ -321,8 +327,11 @@ def train_command(
         result = trainer.run(progress)
     finally:
         bar.close()
-    summary = ", ".join(f"{k} {v:.4g}" for k, v in result.items())
-    typer.echo(f"validation: {summary}; weights in {out / 'model.pt'}")
+        if group is not None:
+            group.close()
+    if trainer.is_main:
+        summary = ", ".join(f"{k} {v:.4g}" for k, v in result.items())
+        typer.echo(f"validation: {summary}; weights in {out / 'model.pt'}")
 
 
 # -- regrasp ------------------------------------------------------------------------------

@@ -67,10 +67,14 @@ def _collate(items: list[dict]) -> dict[str, torch.Tensor]:
     return {key: torch.as_tensor(np.stack([item[key] for item in items])) for key in items[0]}
 
 
-def _batches(dataset: StageSamples, batch_size: int, first: int, count: int):
+def _batches(dataset: StageSamples, batch_size: int, first: int, count: int,
+             offsets: list[int] | None = None):
+    """Batches ``first`` … ``count − 1``; with ``offsets``, only those samples of each (the
+    share of one process in data-parallel training)."""
+    offsets = range(batch_size) if offsets is None else offsets
     for step in range(first, count):
         start = step * batch_size
-        yield step, _collate([dataset[i] for i in range(start, start + batch_size)])
+        yield step, _collate([dataset[start + i] for i in offsets])
 
 
 def _to(batch: dict, device: torch.device) -> dict:
@@ -98,10 +102,15 @@ def _check_device(name: str) -> torch.device:
 class Trainer:
     """Trains one stage into an output folder; see the module docstring for its files."""
 
-    def __init__(self, config: TrainConfig, data: Path, out: Path):
+    def __init__(self, config: TrainConfig, data: Path, out: Path, distributed=None):
+        """``distributed``: a :class:`stableplace.training.distributed.Distributed` when this
+        process is one rank of a data-parallel run; rank 0 alone writes files."""
         self.config, self.data, self.out = config, Path(data), Path(out)
+        self.distributed = distributed
+        self.is_main = distributed is None or distributed.is_main
         self.stage = make_stage(config.stage, config.variant, config.sizes)
-        self.device = _check_device(config.device)
+        self.device = _check_device(distributed.device(config.device) if distributed
+                                    else config.device)
         torch.manual_seed(config.seed)
         self.model = self.stage.build_model(config.preset).to(self.device)
         self.optimiser = torch.optim.Adam(self.model.parameters(), lr=config.learning_rate,
@@ -118,6 +127,7 @@ class Trainer:
         self.generator = torch.Generator(device=self.device)
         if config.init_from:
             self._initialise(Path(config.init_from))
+        self.offsets = distributed.shard(config.batch_size) if distributed else None
 
     def _initialise(self, folder: Path) -> None:
         """Start from another run's weights (fine-tuning); its architecture must match."""
@@ -187,14 +197,27 @@ class Trainer:
         self.model.train()
         return {key: float(np.mean(values)) for key, values in totals.items()}
 
+    def _save_point(self, rows: list[dict]) -> None:
+        """Log and checkpoint (rank 0); in a data-parallel run first check the replicas."""
+        if self.distributed is not None:
+            self.distributed.check_replicas(self.model)
+        if self.is_main:
+            self._log(rows)
+            self._checkpoint()
+        if self.distributed is not None:
+            self.distributed.barrier()     # nobody resumes from a half-written checkpoint
+
     def run(self, progress=None) -> dict:
         """Train to the configured number of epochs (resuming if a checkpoint exists)."""
-        self.out.mkdir(parents=True, exist_ok=True)
+        if self.is_main:
+            self.out.mkdir(parents=True, exist_ok=True)
         self._resume()
-        self._write_config()
+        if self.is_main:
+            self._write_config()
         config = self.config
         total = config.epochs * config.steps_per_epoch
         started = time.perf_counter()
+        trained = self.distributed.wrap(self.model) if self.distributed else self.model
         self.model.train()
         last_val = {}
         while self.step < total:
@@ -202,30 +225,31 @@ class Trainer:
             self.train_samples.epoch = epoch
             rows = []
             for step, batch in _batches(self.train_samples, config.batch_size, in_epoch,
-                                        config.steps_per_epoch):
-                loss, metrics = self.stage.loss(self.model, _to(batch, self.device),
+                                        config.steps_per_epoch, self.offsets):
+                loss, metrics = self.stage.loss(trained, _to(batch, self.device),
                                                 self.generator)
                 self.optimiser.zero_grad()
                 loss.backward()
                 self.optimiser.step()
                 self.step += 1
+                value = float(loss.detach())
+                if self.distributed is not None:
+                    value = self.distributed.mean(value)
                 rows.append({"step": self.step, "epoch": epoch, "split": "train",
-                             "loss": float(loss.detach()),
-                             "seconds": time.perf_counter() - started,
+                             "loss": value, "seconds": time.perf_counter() - started,
                              **metrics})
                 if progress is not None:
-                    progress(self.step, total, float(loss.detach()))
+                    progress(self.step, total, value)
                 if self.step % config.checkpoint_every == 0:
-                    self._log(rows)
+                    self._save_point(rows)
                     rows = []
-                    self._checkpoint()
             last_val = self.validate()
             rows.append({"step": self.step, "epoch": epoch, "split": "val",
                          "seconds": time.perf_counter() - started, **last_val})
-            self._log(rows)
-            self._checkpoint()
-        _atomic_save(self.model.state_dict(), self.out / "model.pt")
-        plot_losses(self.out / "log.csv", self.out / "loss.png")
+            self._save_point(rows)
+        if self.is_main:
+            _atomic_save(self.model.state_dict(), self.out / "model.pt")
+            plot_losses(self.out / "log.csv", self.out / "loss.png")
         return last_val or self.validate()
 
 
