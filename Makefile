@@ -44,7 +44,10 @@ train-data: $(STAMP)
 
 # Each network trains on one thread; the six runs go two or three at a time on 2 cores.
 weights: $(STAMP)
-	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator $(TRAIN_ARGS)
+	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_interim $(TRAIN_ARGS)
+	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator \
+		--init-from $(WEIGHTS)/generator_interim --epochs 16 --steps-per-epoch 100 \
+		--batch-size 16 --seed 1 --threads 1 --quiet
 	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner $(TRAIN_ARGS)
 	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator $(TRAIN_ARGS)
 	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)

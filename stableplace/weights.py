@@ -3,8 +3,8 @@
 ``stableplace/data/weights/<name>/`` holds, per trained network, the files a training run
 writes (``config.json``, ``model.pt``, ``log.csv``, ``loss.png``); the README beside them
 says which command, data and seed made them. Names: ``generator``, ``refiner``,
-``discriminator`` and the baselines ``generator_cd``, ``generator_l2g``,
-``discriminator_pn2``.
+``discriminator``, the baselines ``generator_cd``, ``generator_l2g``,
+``discriminator_pn2``, and ``generator_interim`` (the run ``generator`` was fine-tuned from).
 """
 
 from __future__ import annotations
