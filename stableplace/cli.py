@@ -376,7 +376,8 @@ def evaluate_regrasp_command(
         _print_json(data)
     else:
         for r in data["records"]:
-            typer.echo(f"{r['object']:<32} {'ok' if r['success'] else 'FAIL':<5} "
+            verdict = "skip" if r["success"] is None else "ok" if r["success"] else "FAIL"
+            typer.echo(f"{r['object']:<32} {verdict:<5} "
                        f"steps {r['steps']}  {r.get('time', 0):6.1f} s  {r['reason']}")
         s = data["summary"]
         typer.echo(f"success {s['successes']}/{s['tasks']}, mean steps {s['mean_steps']}, "

@@ -1,14 +1,22 @@
 """Manipulation graph, planning and execution of regrasps with the Panda (PyBullet)."""
 
 import numpy as np
+import pybullet
 import pytest
+import torch
+from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
-from stableplace.regrasp.placements import flip_type, oracle_types
+from stableplace.regrasp.placements import PlacementType, flip_type, oracle_types, snap_to_faces
 from stableplace.regrasp.planner import RegraspPlanner
+from stableplace.regrasp.scene import FINGER_JOINTS, Scene
+from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
 from stableplace.regrasp.task import placement_types, run_regrasp
+
+#: G's outputs for the acceptance test (the CLI's default is 1024).
+NOISES = 1024
 
 
 @pytest.fixture(scope="module")
@@ -57,10 +65,61 @@ def test_an_object_already_in_the_goal_type_needs_no_step(oracle_plan, t_nut):
     assert planner.plan(rotation, position, initial_type).steps == []
 
 
+def test_the_scene_couples_the_fingers_and_nothing_else():
+    """Friction only: the single constraint is the fingers' gear, never hand ↔ object."""
+    with Scene() as scene:
+        assert scene.client.getNumConstraints() == 1
+        info = scene.client.getConstraintInfo(scene.client.getConstraintUniqueId(0))
+        assert info[0] == info[2] == scene.robot          # parent and child: the robot
+        assert {info[1], info[3]} == set(FINGER_JOINTS)
+        assert info[4] == pybullet.JOINT_GEAR
+
+
+def rotation_about_axis(axis, angle):
+    return Rotation.from_rotvec(np.asarray(axis, float) * angle).as_matrix()
+
+
+def box_cloud(size, count=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-0.5, 0.5, (count, 3)) * size
+    axis = rng.integers(0, 3, count)
+    points[np.arange(count), axis] = np.sign(rng.standard_normal(count)) * size[axis] / 2
+    return points
+
+
+def test_support_margin_of_a_box_is_half_its_narrow_side():
+    size = np.array([0.01, 0.04, 0.03])
+    points = box_cloud(size)
+    com = com_estimate(points)
+    assert np.linalg.norm(com) < 5e-4
+    support = support_of(points, com, np.eye(3))     # standing on a 10 × 40 mm face
+    assert abs(support.margin - 0.005) < 5e-4
+    assert abs(support.width - 0.01) < 5e-4
+    assert abs(support.tip_angle - np.arctan2(0.005, 0.015)) < np.deg2rad(2)
+    assert abs(abs(support.edge_normal[0]) - 1.0) < 1e-3     # nearest edges: ±x
+
+
+def test_lean_lowers_the_side_of_the_edge_normal():
+    lean = lean_rotation(np.array([1.0, 0.0, 0.0]), -np.deg2rad(2))
+    assert (lean @ [0.01, 0, 0])[2] < 0 < (lean @ [-0.01, 0, 0])[2]
+
+
+def test_predicted_types_are_snapped_onto_hull_faces_and_merged():
+    size = np.array([0.02, 0.03, 0.05])
+    points = box_cloud(size, seed=1)
+    tilt = rotation_about_axis([1.0, 0.0, 0.0], np.deg2rad(4))
+    raw = [PlacementType(0, tilt, 0.01, 0.99),
+           PlacementType(1, rotation_about_axis([0, 1, 0], np.deg2rad(2)) @ tilt, 0.01, 0.95),
+           PlacementType(2, rotation_about_axis([1, 0, 0], np.deg2rad(45)), 0.02, 0.97)]
+    snapped = snap_to_faces(raw, points)
+    # 0 and 1 land on the same face (the best score stays); 2 (balanced 45° on an edge)
+    # has its centre of mass 7 mm beside its supporting edge and is dropped.
+    assert [t.id for t in snapped] == [0]
+    assert angle_between(snapped[0].down, [0, 0, -1]) < np.deg2rad(1)
+    assert abs(snapped[0].height - size[2] / 2) < 1e-3
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open (#6): the plan goes through a T-nut on its "
-                   "narrow long side, which often tips back flat on release; the replan then "
-                   "may push the part away (docs/regrasp.md)")
 def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
     """Execution: the arm really picks, carries and places; the object ends flipped."""
     obj, _, rotation, position, points = t_nut
@@ -69,18 +128,21 @@ def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
     assert not result["one_step"]["possible"]
     assert result["success"], result["reason"]
     assert result["steps"] >= 2
+    assert not any(step["outcome"]["tipped"] for step in result["executed"])
     assert result["final"]["angle_to_goal_deg"] <= 15.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open (#6): on t_nut-test-0000 the bundled "
-                   "predictor finds the two flat and the end placements but not the long "
-                   "sides, and only grasps via a long side link the two flat placements "
-                   "with this hand (docs/regrasp.md)")
 def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     """Acceptance (#6): planned with *predicted* placements, executed with friction only."""
     obj, cloud, rotation, position, points = t_nut
-    types = placement_types("predicted", obj, cloud, rotation, position, noises=256)
+    # One thread: the same float reductions as the CLI on this machine, so the same types.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        types = placement_types("predicted", obj, cloud, rotation, position, noises=NOISES)
+    finally:
+        torch.set_num_threads(threads)
     result = run_regrasp(obj, points, types, rotation, position, "flip",
                          np.random.default_rng(0), execute=True)
     assert result["one_step"] is not None and not result["one_step"]["possible"], result["reason"]
@@ -89,3 +151,5 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     final = np.array(result["final"]["rotation"])
     goal = next(t for t in types if t.id == result["goal_type"])
     assert angle_between(gravity_direction(final), goal.down) <= np.deg2rad(15)
+    # The goal is a flip: the object's gravity direction turns by more than 90°.
+    assert angle_between(gravity_direction(final), gravity_direction(rotation)) > np.pi / 2

@@ -1,40 +1,82 @@
 """Execution of pick-and-place steps in simulation: the arm really moves and the object is
-held by the fingers' friction only (no constraint ever joins hand and object).
+held by the fingers' friction only (no constraint ever joins hand and object; the two
+fingers are coupled to each other by a gear constraint, like the real hand's mechanism).
 
-One step: (current) → lift pose above the pick → approach pose → grasp → close the fingers
-(position control with a force limit) → lift → transit to the lift pose above the place →
-descend to the place pose (a few mm above it) → open → retreat along the approach → wait
-until the object rests. Motions are joint-space segments between the planned IK
-configurations with a smooth (cosine) time profile, tracked by PyBullet's position control
-at the Panda's joint torque limits. Transit segments are checked beforehand for collisions
-of the arm with the table, and raised through a high waypoint when needed.
+One step:
+
+* pick: (current) → lift pose above the pick → approach pose → slowly to the grasp →
+  close the fingers (position control with a force limit) → lift;
+* transit to the lift pose above the place (raised via HOME if the straight joint segment
+  would hit the table);
+* place: above the place pose, re-aim the hand from the measured in-hand pose until the
+  part hangs within 0.5° of its target; descend slowly, straight down, until the object
+  (or the hand) touches the table; open the fingers slowly; back out along the approach,
+  rise, wait until the object rests.
+
+Why contact-guided placing: intermediate placements of small parts can be narrow (a T-nut on
+its long side stands on a 4.6 mm face with its centre of mass 0.7 mm inside the edge, 3.3°
+from tipping). A release 3 mm above the table, or with the part tilted by a few degrees the
+wrong way, tips it over. Pressing on after the contact was tried and dropped: the stored
+contact force kicked the part over when the fingers opened.
+Contact sensing with ``getContactPoints`` stands for the wrist force/torque sensing of a real
+arm (the Panda estimates external forces from its joint torques).
+
+Motions are joint-space segments between IK configurations tracked by PyBullet's position
+control at the Panda's joint torque limits; the slow Cartesian parts (the final approach, the
+descent, the retreat) are short joint segments between IK solutions of nearby TCP poses,
+which stay within a fraction of a mm of the straight Cartesian line.
+
+Frames: world (z up, table z = 0); object poses object frame → world; the TCP is
+``panda_grasptarget`` (z approach, y closing axis), :mod:`stableplace.regrasp.scene`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from stableplace.geometry.rotations import geodesic_distance, pose_matrix
+from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction, \
+    pose_matrix
+from stableplace.regrasp.placements import resting_faces, turn_onto_face
 from stableplace.regrasp.planner import Step
 from stableplace.regrasp.scene import (ARM_EFFORT, ARM_JOINTS, FINGER_JOINTS, HOME, MAX_OPENING,
-                                       Scene)
+                                       TABLE_CHECKED_LINKS, Scene)
+from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.world import Body
 
 
 @dataclass(frozen=True)
 class ExecutionConfig:
-    joint_speed: float = 1.2          # rad/s of the fastest joint on a segment
+    joint_speed: float = 1.2          # rad/s of the fastest joint on a free segment
     min_segment_time: float = 0.25    # s
     grip_force: float = 40.0          # N per finger (the Panda hand: 70 N continuous)
     grip_time: float = 0.4            # s to close
-    release_time: float = 0.3
-    place_clearance: float = 0.003    # m: the object is released this far above its pose
-    slip_distance: float = 0.01       # m of object motion in the hand that counts as a slip
+    cartesian_speed: float = 0.02     # m/s of the TCP on the slow, contact-guarded parts
+    descent_start: float = 0.015      # m above the planned place pose where the descent begins
+    descent_limit: float = 0.006      # m below it where the descent gives up looking for contact
+    open_time: float = 0.6            # s: the fingers open this slowly (no kick)
+    retreat_distance: float = 0.05    # m back along the approach after releasing
+    rise_height: float = 0.08         # m straight up after the retreat, clear of the part
+    track_in_hand: bool = True        # place the object as held, not as grasped (see below)
+    #: Above the place, the in-hand pose is re-measured and the hand re-aimed up to this
+    #: many more times, until the part hangs within ``realign_tolerance_deg`` of its target.
+    realign_passes: int = 4
+    realign_tolerance_deg: float = 0.5
+    settle_in_hand_time: float = 0.3  # s of waiting above the place for a swing to die out
+    #: m of object motion in the hand that counts as a slip. Generous: a part turning about
+    #: the finger contacts moves its origin by a cm or so and is still held; the re-aim
+    #: above the place compensates that.
+    slip_distance: float = 0.025
     slip_angle_deg: float = 15.0
-    high_waypoint: float = 0.25       # m: TCP height of the detour when a transit collides
+    tip_angle_deg: float = 15.0       # gravity direction off the placed type: it tipped over
+    #: Placements whose estimated tipping angle (:mod:`stableplace.regrasp.support`) is below
+    #: ``lean_below_deg`` are placed leaned by ``lean_fraction`` of it towards their nearest
+    #: support edge (see :meth:`Executor._leaned`).
+    lean_fraction: float = 0.4
+    lean_below_deg: float = 10.0
+    snap_deg: float = 8.0             # place targets turned onto a hull face this near
 
 
 @dataclass
@@ -44,20 +86,37 @@ class StepOutcome:
     rotation: np.ndarray              # object pose after the step (object → world)
     position: np.ndarray
     sim_time: float
+    #: (phase, angle in degrees between the object's gravity direction and the place
+    #: node's, height of the object origin) after each phase: where a placement went wrong
+    trace: list = field(default_factory=list)
+    tipped: bool = False              # placed, but it came to rest in another type
 
     def to_dict(self) -> dict:
-        return {"ok": self.ok, "reason": self.reason,
+        return {"ok": self.ok, "reason": self.reason, "tipped": self.tipped,
                 "object_rotation": np.round(self.rotation, 8).tolist(),
                 "object_position": np.round(self.position, 8).tolist(),
-                "sim_time": round(self.sim_time, 3)}
+                "sim_time": round(self.sim_time, 3),
+                "trace": [[phase, round(angle, 2), round(height, 5)]
+                          for phase, angle, height in self.trace]}
 
 
 class Executor:
-    """Drives the Panda of an execution scene that holds the real object ``body``."""
+    """Drives the Panda of an execution scene that holds the real object ``body``.
+
+    ``planning`` is a kinematic scene with the same robot (IK of the Cartesian parts);
+    its joint state is changed freely.
+    """
 
     def __init__(self, scene: Scene, body: Body, planning: Scene,
-                 config: ExecutionConfig | None = None):
+                 config: ExecutionConfig | None = None, points: np.ndarray | None = None):
         self.scene, self.body, self.planning = scene, body, planning
+        # The observed cloud (object frame): the support estimate for leaning (never the mesh).
+        self.points = points
+        self.com = com_estimate(points) if points is not None else None
+        # Resting faces of the cloud's hull: a place target is turned onto the nearest one
+        # (within 8°) whatever produced the plan's types, since predicted rotations are a
+        # few degrees off and that decides on narrow faces (placements.snap_to_faces).
+        self.faces = resting_faces(points, self.com) if points is not None else np.zeros((0, 3))
         self.config = config or ExecutionConfig()
         self.client = scene.client
         self._fingers(MAX_OPENING, force=self.config.grip_force)
@@ -75,18 +134,30 @@ class Executor:
             self.scene.robot, FINGER_JOINTS, self.client.POSITION_CONTROL,
             targetPositions=[half, half], forces=[force, force])
 
-    def move(self, q_target) -> None:
-        """Joint-space segment from the current configuration, cosine time profile."""
+    def move(self, q_target, duration: float | None = None, stop=None) -> bool:
+        """Joint-space segment from the current configuration, cosine time profile (or
+        linear when ``stop`` is given: a guarded move at constant speed).
+
+        ``stop()`` is polled every few steps; when it returns True the arm holds where it
+        is. Returns whether it stopped early.
+        """
         q_start = self.scene.arm()
         q_target = np.asarray(q_target, dtype=float)
-        duration = max(self.config.min_segment_time,
-                       float(np.max(np.abs(q_target - q_start))) / self.config.joint_speed)
-        steps = max(1, int(round(duration / self.scene.world.physics.timestep)))
+        if duration is None:
+            duration = max(self.config.min_segment_time,
+                           float(np.max(np.abs(q_target - q_start))) / self.config.joint_speed)
+        timestep = self.scene.world.physics.timestep
+        steps = max(1, int(round(duration / timestep)))
         for k in range(1, steps + 1):
-            alpha = 0.5 - 0.5 * np.cos(np.pi * k / steps)
+            alpha = k / steps if stop else 0.5 - 0.5 * np.cos(np.pi * k / steps)
             self._hold(q_start + alpha * (q_target - q_start))
             self.scene.world.step()
-        self.scene.world.step(int(0.05 / self.scene.world.physics.timestep))
+            if stop is not None and k % 4 == 0 and stop():
+                self._hold(self.scene.arm())
+                return True
+        if stop is None:
+            self.scene.world.step(int(0.05 / timestep))
+        return False
 
     def wait(self, seconds: float) -> None:
         self.scene.world.step(max(1, int(round(seconds / self.scene.world.physics.timestep))))
@@ -98,57 +169,192 @@ class Executor:
         return np.linalg.inv(pose_matrix(tcp_rotation, tcp)) @ pose_matrix(rotation, position)
 
     def _slipped(self, before: np.ndarray) -> bool:
+        """The object moved in the hand. A turn about the finger contacts is a slip only
+        when the place does not track the in-hand pose: with tracking it is compensated
+        (the part swings by up to ~15° while the hand turns through a transit)."""
         after = self.object_in_hand()
-        return (np.linalg.norm(after[:3, 3] - before[:3, 3]) > self.config.slip_distance
-                or geodesic_distance(after[:3, :3], before[:3, :3])
-                > np.deg2rad(self.config.slip_angle_deg))
+        moved = np.linalg.norm(after[:3, 3] - before[:3, 3]) > self.config.slip_distance
+        turned = geodesic_distance(after[:3, :3], before[:3, :3]) \
+            > np.deg2rad(self.config.slip_angle_deg)
+        return bool(moved or (turned and not self.config.track_in_hand))
+
+    def _object_touches_table(self) -> bool:
+        return bool(self.client.getContactPoints(self.body.uid, self.scene.world.plane))
+
+    def _hand_touches_table(self) -> bool:
+        return any(point[3] in TABLE_CHECKED_LINKS for point in
+                   self.client.getContactPoints(self.scene.robot, self.scene.world.plane))
+
+    def _touching(self) -> bool:
+        """What a force sensor in the wrist feels: the held part or the hand on the table."""
+        return self._object_touches_table() or self._hand_touches_table()
+
+    def _ik_near(self, rotation: np.ndarray, position: np.ndarray, q_near) -> np.ndarray | None:
+        """IK of a TCP pose close to ``q_near`` (kinematic, in the planning scene)."""
+        return self.planning.solve_ik(rotation, position, np.random.default_rng(0),
+                                      seeds=(q_near,), restarts=0)
+
+    def _cartesian(self, rotation, position, q_near, speed: float, stop=None) -> bool | None:
+        """A short straight TCP motion to (rotation, position) at ``speed`` m/s.
+        None when IK has no nearby solution (the move is skipped)."""
+        q = self._ik_near(rotation, position, q_near)
+        if q is None or np.max(np.abs(q - np.asarray(q_near))) > 0.6:
+            return None
+        _, start = self.scene.tcp_pose()
+        distance = float(np.linalg.norm(np.asarray(position) - start))
+        return self.move(q, duration=max(0.1, distance / speed), stop=stop)
 
     def _transit(self, q_from, q_to) -> None:
-        """A joint segment, raised through a high waypoint if the straight one would hit
-        the table (checked kinematically in the planning scene)."""
+        """A joint segment, raised through HOME if the straight one would hit the table
+        (checked kinematically in the planning scene)."""
         if self.planning.path_collision(q_from, q_to, table_margin=0.002) is not None:
-            middle = HOME
-            self.move(middle)
+            self.move(HOME)
         self.move(q_to)
+
+    def _angle_to(self, rotation: np.ndarray) -> float:
+        current, _ = self.scene.world.pose(self.body)
+        return float(np.rad2deg(angle_between(gravity_direction(current),
+                                              gravity_direction(rotation))))
 
     # -- one step -------------------------------------------------------------------
     def pick_and_place(self, step: Step) -> StepOutcome:
         start_time = self.scene.world.sim_time
         pick, place, grasp = step.pick_solution, step.place_solution, step.grasp
+        trace: list = []
+        config = self.config
 
-        def outcome(ok: bool, reason: str = "") -> StepOutcome:
+        def note(phase: str) -> None:
+            trace.append((phase, self._angle_to(step.place.rotation),
+                          float(self.scene.world.pose(self.body)[1][2])))
+
+        def outcome(ok: bool, reason: str = "", tipped: bool = False) -> StepOutcome:
             rotation, position = self.scene.world.pose(self.body)
             return StepOutcome(ok, reason, rotation, position,
-                               self.scene.world.sim_time - start_time)
+                               self.scene.world.sim_time - start_time, trace, tipped)
 
-        self._fingers(grasp.opening, self.config.grip_force)
+        # Pick.
+        self._fingers(grasp.opening, config.grip_force)
         self._transit(self.scene.arm(), pick.q_lift)
         self.move(pick.q_approach)
-        self.move(pick.q_grasp)
-        self._fingers(0.0, self.config.grip_force)
-        self.wait(self.config.grip_time)
+        self.move(pick.q_grasp, duration=max(0.5, 0.08 / (2 * config.cartesian_speed)))
+        self._fingers(0.0, config.grip_force)
+        self.wait(config.grip_time)
+        note("grasped")
         if self.scene.opening() < 0.2 * grasp.width:
             return outcome(False, "grasp missed: the fingers closed on nothing")
         held = self.object_in_hand()
         height_before = self.scene.world.pose(self.body)[1][2]
         self.move(pick.q_lift)
-        if self.scene.world.pose(self.body)[1][2] - height_before < 0.5 * 0.10 \
+        note("lifted")
+        if self.scene.world.pose(self.body)[1][2] - height_before < 0.05 \
                 or self._slipped(held):
             return outcome(False, "object slipped during the lift")
         held = self.object_in_hand()
         self._transit(pick.q_lift, place.q_lift)
+        note("carried")
         if self._slipped(held):
             return outcome(False, "object slipped during transit")
-        release = place.q_grasp
-        tcp_rotation, tcp = self.planning.forward(place.q_grasp)
-        q_high = self.planning.solve_ik(tcp_rotation, tcp + [0, 0, self.config.place_clearance],
-                                        np.random.default_rng(0), seeds=(place.q_grasp,),
-                                        restarts=0)
-        if q_high is not None:
-            release = q_high
-        self.move(release)
-        self._fingers(grasp.opening, self.config.grip_force)
-        self.wait(self.config.release_time)
-        self.move(place.q_approach)
-        settled, _ = settle(self.scene.world, self.body, RestConfig(max_time=4.0))
-        return outcome(True, "" if settled else "object still moving after release")
+
+        # Place.
+        reason = self._place(step, note)
+        note("released")
+        if reason:
+            return outcome(False, reason)
+        settle(self.scene.world, self.body, RestConfig(max_time=4.0))
+        note("rest")
+        tipped = self._angle_to(step.place.rotation) > config.tip_angle_deg
+        return outcome(True, "", tipped)
+
+    def _leaned(self, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
+        """4×4 object pose to place: the planned one turned onto the nearest resting face of
+        the cloud's hull (within ``snap_deg``), then leaned *towards* its nearest support
+        edge (about that edge) when the support is narrow.
+
+        Why towards: the nearest edge then touches first, and on release the part turns
+        onto its face about that edge, where its centre of mass lies within ``margin``:
+        it drops by only margin·sin(lean) and cannot gather the energy to roll on over the
+        edge. Leaned the other way it pivots about the far edge, falls onto the face with
+        far more energy and rolls on over the near one (measured: a T-nut on its long side
+        stands when released leaned 1° towards its near edge, tips when leaned 2° away).
+        """
+        rotation = turn_onto_face(rotation, self.faces, self.config.snap_deg)
+        target = pose_matrix(rotation, position)
+        if self.points is None or self.config.lean_fraction <= 0:
+            return target
+        support = support_of(self.points, self.com, rotation)
+        if not 0.0 < support.tip_angle < np.deg2rad(self.config.lean_below_deg):
+            return target
+        angle = self.config.lean_fraction * support.tip_angle
+        lean = lean_rotation(support.edge_normal, -angle)
+        world = self.points @ np.asarray(rotation).T + position
+        low = world[world[:, 2] <= world[:, 2].min() + 0.0012]
+        pivot = low[np.argmax(low @ support.edge_normal)]     # on the near edge
+        pivot[2] = world[:, 2].min()
+        return pose_matrix(lean @ rotation, lean @ (position - pivot) + pivot)
+
+    def _place(self, step: Step, note) -> str:
+        """Contact-guided descent, slow release and retreat; a reason when it failed."""
+        config = self.config
+        grasp = step.grasp
+        q = step.place_solution.q_grasp
+        target = self._leaned(step.place.rotation, step.place.position)
+        up = np.array([0.0, 0.0, 1.0])
+        q_above = q_below = None
+        for attempt in range(1 + config.realign_passes):
+            if config.track_in_hand:
+                # Where the TCP must go so that the object *as it is held now* lands at the
+                # planned pose: two finger contacts let the part swing about the closing
+                # axis when the hand turns (carrying changes the hand's orientation by up
+                # to 90°), and on a narrow face a few degrees decide between standing and
+                # tipping. Measured again once the hand stands still above the place.
+                # (A real arm gets the in-hand pose from the same tracker that reads the
+                # object's pose between steps.)
+                tcp_target = target @ np.linalg.inv(self.object_in_hand())
+            else:
+                tcp_target = target @ grasp.pose
+            rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
+            above = self._ik_near(rotation, position + config.descent_start * up, q)
+            below = self._ik_near(rotation, position - config.descent_limit * up, q)
+            if above is None or below is None:
+                if q_above is not None:
+                    break               # keep the last reachable aim
+                if attempt == 0 and config.track_in_hand:
+                    # The part hangs so far off the grasp that the tracked aim is out of
+                    # reach: fall back to the planned TCP pose (it was checked by IK).
+                    tcp_target = target @ grasp.pose
+                    rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
+                    above = self._ik_near(rotation, position + config.descent_start * up, q)
+                    below = self._ik_near(rotation, position - config.descent_limit * up, q)
+                if above is None or below is None:
+                    return "IK failed for the place descent"
+            q_above, q_below = above, below
+            self.move(q_above)
+            self.wait(config.settle_in_hand_time)
+            held, _ = self.scene.world.pose(self.body)
+            if not config.track_in_hand or geodesic_distance(held, target[:3, :3]) \
+                    <= np.deg2rad(config.realign_tolerance_deg):
+                break
+        span = config.descent_start + config.descent_limit
+        stopped = self.move(q_below, duration=span / config.cartesian_speed,
+                            stop=self._touching)
+        note("touched" if self._object_touches_table() else "hand touched")
+        if not stopped:
+            return "the object never touched the table while being placed"
+        # Open slowly: a sudden opening kicks a narrow part over.
+        current = self.scene.opening()
+        steps = 12
+        for k in range(1, steps + 1):
+            self._fingers(current + (grasp.opening - current) * k / steps, config.grip_force)
+            self.wait(config.open_time / steps)
+        note("opened")
+        # Back out along the approach, then rise clear of the part.
+        tcp_rotation, tcp = self.scene.tcp_pose()
+        back = tcp - config.retreat_distance * tcp_rotation[:, 2]
+        if self._cartesian(tcp_rotation, back, self.scene.arm(), 2 * config.cartesian_speed) \
+                is None:
+            self.move(step.place_solution.q_approach)
+        tcp_rotation, tcp = self.scene.tcp_pose()
+        if self._cartesian(tcp_rotation, tcp + config.rise_height * up, self.scene.arm(),
+                           4 * config.cartesian_speed) is None:
+            self.move(step.place_solution.q_lift)
+        return ""

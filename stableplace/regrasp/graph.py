@@ -114,9 +114,16 @@ class ManipulationGraph:
         """Goal-type nodes one shared grasp away from ``start``."""
         return [g for g in self.goal_nodes(goal_type) if self.graph.has_edge(start, g)]
 
-    def shortest_path(self, goal_type: int, start: int = INITIAL) -> list[int]:
+    def shortest_path(self, goal_type: int, start: int = INITIAL,
+                      quality: dict[int, float] | None = None) -> list[int]:
         """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
-        saying why there is none."""
+        saying why there is none.
+
+        Among the paths with the fewest steps, the one through the best placements:
+        each edge costs 1 + 0.05·((1 − q_a) + (1 − q_b)) with q the placement quality of
+        its nodes' types (``quality``, in [0, 1]; :func:`placement_quality`). The penalty
+        of a whole path stays below one step for paths of up to 9 steps, so fewer steps
+        always win."""
         if start in self.goal_nodes(goal_type):
             return [start]
         if not self.nodes[start].feasible:
@@ -131,5 +138,14 @@ class ManipulationGraph:
             raise PlanningError(
                 f"no shared grasp leads to goal type {goal_type}: {len(lengths) - 1} of "
                 f"{len(self.nodes) - 1} placements are reachable from the initial one")
-        best = min(reachable, key=lambda g: (lengths[g], g))
-        return nx.shortest_path(self.graph, start, best)
+        if quality is None:
+            best = min(reachable, key=lambda g: (lengths[g], g))
+            return nx.shortest_path(self.graph, start, best)
+        types = nx.get_node_attributes(self.graph, "type")
+
+        def cost(a, b, _data):
+            return 1.0 + 0.05 * ((1.0 - quality.get(types[a], 1.0))
+                                 + (1.0 - quality.get(types[b], 1.0)))
+        distances, paths = nx.single_source_dijkstra(self.graph, start, weight=cost)
+        best = min(reachable, key=lambda g: (distances[g], g))
+        return paths[best]

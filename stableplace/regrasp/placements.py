@@ -50,6 +50,84 @@ def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in
     return [best[key] for key in sorted(best)]
 
 
+def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float = 8.0,
+                  merge_deg: float = 5.0, drop_unsupported: bool = True
+                  ) -> list[PlacementType]:
+    """Turn each type onto the nearest resting face of the cloud's convex hull, and merge
+    types that land on the same face (the best score stays).
+
+    Why: the predictor's orientations are a few degrees off the faces (R's error; e.g.
+    3.3° for a T-nut on its long side), harmless for a placement dropped by a person but
+    not for a robot that places a part on a 4.6 mm face whose centre of mass is 3° from
+    tipping. The faces come from the *cloud* (object frame), never the mesh: quasi-static
+    stable poses of its hull (trimesh) with the hull's solid centroid as centre of mass
+    (:func:`stableplace.regrasp.support.com_estimate`). A type with no face within
+    ``max_deg`` keeps its predicted rotation (round parts: the hull of a cloud of a curved
+    surface has thin facets on which trimesh finds no stable pose). With
+    ``drop_unsupported``, a type is dropped when the cloud's centre of mass estimate lies
+    outside its support (:mod:`stableplace.regrasp.support`): the part cannot rest so,
+    e.g. a T-nut propped 14° up on an edge, and the robot must not try to put it down so
+    (unless that would drop every type).
+    """
+    from stableplace.regrasp.support import com_estimate, support_of
+    points = np.asarray(points, dtype=float)
+    com = com_estimate(points)
+    faces = resting_faces(points, com)
+    snapped: list[PlacementType] = []
+    unsupported: list[PlacementType] = []
+    for placement_type in sorted(types, key=lambda t: -t.score):
+        rotation = turn_onto_face(placement_type.rotation, faces, max_deg)
+        down = gravity_direction(rotation)
+        if any(angle_between(down, kept.down) <= np.deg2rad(merge_deg) for kept in snapped):
+            continue
+        height = -float(np.min(np.asarray(points) @ rotation.T, axis=0)[2])
+        turned = PlacementType(placement_type.id, rotation, height, placement_type.score)
+        if drop_unsupported and support_of(points, com, rotation).margin <= 0.0:
+            unsupported.append(turned)
+            continue
+        snapped.append(turned)
+    # Where the estimate rejects every type, it is the estimate that is off (a hollow
+    # part whose solid hull centroid is not its centre of mass): keep them all.
+    kept = snapped or unsupported
+    return sorted(kept, key=lambda t: t.id)
+
+
+def resting_faces(points: np.ndarray, com: np.ndarray) -> np.ndarray:
+    """(F, 3) object-frame gravity directions of the quasi-static stable poses of the
+    cloud's convex hull with centre of mass ``com`` (trimesh)."""
+    import trimesh
+    hull = trimesh.convex.convex_hull(np.asarray(points, dtype=float))
+    transforms, _ = trimesh.poses.compute_stable_poses(hull, center_mass=com, threshold=0.0)
+    return np.array([gravity_direction(t[:3, :3]) for t in transforms]) \
+        if len(transforms) else np.zeros((0, 3))
+
+
+def turn_onto_face(rotation: np.ndarray, faces: np.ndarray, max_deg: float) -> np.ndarray:
+    """``rotation`` turned (smallest world rotation) so that its gravity direction is the
+    nearest of ``faces``, if one lies within ``max_deg``; else unchanged."""
+    if not len(faces):
+        return rotation
+    angles = np.arccos(np.clip(faces @ gravity_direction(rotation), -1.0, 1.0))
+    best = int(np.argmin(angles))
+    return _turn_down_to(rotation, faces[best]) if angles[best] <= np.deg2rad(max_deg) \
+        else rotation
+
+
+def _turn_down_to(rotation: np.ndarray, down: np.ndarray) -> np.ndarray:
+    """The rotation nearest to ``rotation`` whose gravity direction is ``down`` (object
+    frame): ``rotation`` followed by the smallest world rotation taking R·down to −z."""
+    current = rotation @ down
+    target = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(current, target)
+    sine, cosine = np.linalg.norm(axis), float(current @ target)
+    if sine < 1e-12:
+        return rotation
+    axis /= sine
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    turn = np.eye(3) + sine * k + (1 - cosine) * (k @ k)
+    return turn @ rotation
+
+
 def oracle_types(obj, min_probability: float = 0.02) -> list[PlacementType]:
     """Types from the true mesh (quasi-static stable poses of the hull with the mesh's centre
     of mass, trimesh): for comparison and debugging, never for the experiments."""

@@ -30,8 +30,21 @@ from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, p
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import PlacementType, closest_type
 from stableplace.regrasp.scene import Scene
+from stableplace.regrasp.support import com_estimate, support_of
 
 INIT_GROUP = "initial"
+
+
+def placement_quality(placement_type: PlacementType, points: np.ndarray, com: np.ndarray,
+                      full_tip_deg: float = 10.0) -> float:
+    """How good a place to put the part down a type is, in [0, 1]: its score (s_D for
+    predicted types; trimesh's pose probability for oracle ones) times
+    min(1, tipping angle / ``full_tip_deg``), the tipping angle estimated from the cloud
+    (:mod:`stableplace.regrasp.support`). Narrow supports are where releases fail; the
+    planner prefers good placements among equally short plans."""
+    support = support_of(points, com, placement_type.rotation)
+    wide = float(np.clip(support.tip_angle / np.deg2rad(full_tip_deg), 0.0, 1.0))
+    return float(np.clip(placement_type.score, 0.0, 1.0)) * wide
 
 
 @dataclass(frozen=True)
@@ -76,9 +89,14 @@ class Plan:
     type_sequence: list
 
     def to_dict(self) -> dict:
+        steps = [step.to_dict() for step in self.steps]
+        # Where the part rests between steps: the place of every step but the last.
+        intermediate = [{key: step["place"][key] for key in
+                         ("node", "type", "object_rotation", "object_position")}
+                        for step in steps[:-1]]
         return {"goal_type": self.goal_type, "one_step": self.one_step,
-                "type_sequence": self.type_sequence,
-                "steps": [step.to_dict() for step in self.steps]}
+                "type_sequence": self.type_sequence, "steps": steps,
+                "intermediate_placements": intermediate}
 
 
 class RegraspPlanner:
@@ -88,24 +106,33 @@ class RegraspPlanner:
         points: the observed cloud in the object frame (grasps and the planning obstacle,
             its convex hull, come from it: the planner never sees the mesh).
         types: the placement types to plan with (predicted, or an oracle's).
+        extra_downs: object-frame gravity directions that get targeted grasp approaches
+            too (the initial placement's).
     """
 
     def __init__(self, points: np.ndarray, types: list[PlacementType], rng: np.random.Generator,
-                 config: PlannerConfig | None = None):
+                 config: PlannerConfig | None = None, extra_downs: np.ndarray | None = None):
         if not types:
             raise PlanningError("no placement types to plan with")
         self.config = config or PlannerConfig()
         self.types = {t.id: t for t in types}
         self.rng = rng
+        self.points = np.asarray(points, dtype=float)
         self.scene = Scene()
         self.scene.set_obstacle(points)
-        self.grasps = sample_grasps(points, rng, self.config.grasp,
-                                    downs=np.array([t.down for t in types]))
+        # Targeted approaches for every type and for the observed initial placement
+        # (``extra_downs``, object-frame gravity directions), whose grasps start the plan.
+        downs = np.array([t.down for t in types])
+        if extra_downs is not None and len(extra_downs):
+            downs = np.vstack([downs, np.reshape(extra_downs, (-1, 3))])
+        self.grasps = sample_grasps(points, rng, self.config.grasp, downs=downs)
         if not self.grasps:
             raise PlanningError("no antipodal grasp fits the hand on this object")
         self.graph = ManipulationGraph(self.scene, self.grasps, self.config.feasibility)
         self.masks = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
                       for t in types}
+        com = com_estimate(self.points)
+        self.quality = {t.id: placement_quality(t, self.points, com) for t in types}
         self._nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
@@ -207,7 +234,7 @@ class RegraspPlanner:
                                       "no goal placement shares a feasible grasp with the "
                                       "initial one (IK, collisions)"}
             try:
-                nodes = self.graph.shortest_path(goal_type)
+                nodes = self.graph.shortest_path(goal_type, quality=self.quality)
             except PlanningError as error:
                 last_error = error
                 continue

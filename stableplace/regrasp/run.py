@@ -27,6 +27,12 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
+    # Argument errors first, before seconds of observing and predicting.
+    if placements not in ("predicted", "oracle"):
+        raise StableplaceError(f"unknown placement source {placements!r}; use predicted "
+                               f"or oracle")
+    if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
+        raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
     obj = load_source(source, scale)
     cloud, rotation, position = observe(obj, seed=seed)
     points = (cloud.points - position) @ rotation

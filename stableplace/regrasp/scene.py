@@ -44,6 +44,13 @@ HOME = np.array([0.0, -0.4, 0.0, -2.3, 0.0, 1.9, 0.785])
 ARM_EFFORT = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 MAX_OPENING = 0.08            # both fingers at their 0.04 m limit
 FINGER_FRICTION = 2.0         # × object friction 0.5 → 1.0, rubber-like pads
+#: Torsional friction of the pads. Rubber pads touch a part over a patch, which resists
+#: turning about the contact normal (a soft-finger contact); Bullet's point contacts need
+#: it as spinning friction (combined: spin_a·μ_b + spin_b·μ_a → 0.015 m with the part's
+#: μ = 0.5). With 1e-3 a T-nut held at its ends swung 10–40° about the closing axis when
+#: the hand turned, and re-aiming the place chased the swing; 0.03 is the smallest of
+#: 1e-3, 0.01, 0.03, 0.1 with which it stayed within 1° once the hand stood still.
+FINGER_SPINNING_FRICTION = 0.03
 IK_POSITION_TOLERANCE = 5e-3  # m, forward-kinematics check of every IK answer
 IK_ANGLE_TOLERANCE = np.deg2rad(5.0)
 
@@ -79,7 +86,7 @@ class Scene:
         self._ik_range = [u - l for l, u in zip(self._ik_lower, self._ik_upper)]
         for finger in FINGER_JOINTS:
             self.client.changeDynamics(self.robot, finger, lateralFriction=FINGER_FRICTION,
-                                       spinningFriction=1e-3)
+                                       spinningFriction=FINGER_SPINNING_FRICTION)
         # The real hand moves both fingers through one mechanism. Two independent
         # force-limited fingers are in neutral balance: a held part drifts along the
         # closing axis with both fingers. A gear constraint (ratio −1) couples them.

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stableplace.errors import StableplaceError
-from stableplace.geometry.rotations import angle_between, gravity_direction
+from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction
 from stableplace.regrasp.execute import ExecutionConfig, Executor
 from stableplace.regrasp.graph import PlanningError
 from stableplace.regrasp.placements import (PlacementType, flip_type, oracle_types,
-                                            predicted_types)
+                                            predicted_types, snap_to_faces)
 from stableplace.regrasp.planner import PlannerConfig, RegraspPlanner
 from stableplace.regrasp.scene import Scene
 from stableplace.sim.rest import RestConfig, settle
@@ -31,11 +31,30 @@ class RegraspConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     noises: int = 1024             # G's outputs when the placements are predicted
+    #: Pick-and-place steps executed at most, retries included: a part that tips over on
+    #: release is picked again from where it came to rest (closed loop).
+    max_executed_steps: int = 6
+    #: A placed object this close to its planned node continues the plan; else replanned.
+    node_distance: float = 0.008
+    node_angle_deg: float = 5.0
 
 
 def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: int = 1024,
-                    seed: int = 0, pipeline=None) -> list[PlacementType]:
-    """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh)."""
+                    seed: int = 0, pipeline=None, max_orientations: int = 256,
+                    snap_deg: float = 8.0) -> list[PlacementType]:
+    """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
+
+    Predicted types for regrasping differ from ``stableplace predict``'s in two documented
+    ways (docs/regrasp.md), both on the regrasp side only: up to ``max_orientations``
+    distinct orientations go to R and D (the pipeline's default is 64, a CPU budget: the
+    narrow intermediate placements a flip needs, like a T-nut on its long side, are rare
+    outputs of G and fall out of the first 64), and each type is turned onto the nearest
+    resting face of the observed cloud's hull within ``snap_deg`` (0: not at all)
+    (:func:`stableplace.regrasp.placements.snap_to_faces`, which also drops types the
+    cloud says the part cannot rest in). The score threshold and the other pipeline
+    settings stay the pipeline's. (:func:`run_regrasp` adds the observed placement,
+    :func:`with_observed_type`.)
+    """
     if source == "oracle":
         if obj is None:
             raise StableplaceError("oracle placements need the object's mesh")
@@ -43,12 +62,30 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     if source != "predicted":
         raise StableplaceError(f"unknown placement source {source!r}; use predicted or oracle")
     from stableplace.predict import Pipeline, PredictConfig
-    pipeline = pipeline or Pipeline(config=PredictConfig(noises=noises, seed=seed))
+    pipeline = pipeline or Pipeline(config=PredictConfig(
+        noises=noises, seed=seed, max_orientations=max_orientations))
     prediction = pipeline.predict(cloud)
     types = predicted_types(prediction, rotation_in, position_in)
     if not types:
         raise PlanningError("the predictor kept no placement above its score threshold")
+    if snap_deg > 0:
+        points = (np.asarray(cloud.points) - position_in) @ np.asarray(rotation_in)
+        types = snap_to_faces(types, points, max_deg=snap_deg)
     return types
+
+
+def with_observed_type(types: list[PlacementType], rotation: np.ndarray, position: np.ndarray,
+                       tolerance_deg: float) -> list[PlacementType]:
+    """The types plus the observed initial placement as one more, when no type lies within
+    ``tolerance_deg`` of it: the part was seen resting so, which makes it a stable
+    placement (score 1) whatever the predictor kept, and placing it back in that type at
+    another yaw can be what opens the way (the arm reaches other grasps there)."""
+    down = gravity_direction(rotation)
+    if any(angle_between(down, t.down) <= np.deg2rad(tolerance_deg) for t in types):
+        return types
+    observed = PlacementType(max(t.id for t in types) + 1, np.asarray(rotation, float),
+                             float(position[2]), 1.0)
+    return [*types, observed]
 
 
 def resolve_goal(goal: str | int, types: list[PlacementType], rotation) -> int:
@@ -92,17 +129,31 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
     config = config or RegraspConfig()
     rotation_in, position_in = np.asarray(rotation_in, float), np.asarray(position_in, float)
     goal_id = resolve_goal(goal, types, rotation_in)
+    predicted_ids = {t.id for t in types}
+    types = with_observed_type(types, rotation_in, position_in,
+                               config.planner.type_tolerance_deg)
     result = {"format": PLAN_FORMAT, "object": getattr(obj, "name", None),
               "frames": {"world": "z up, table z = 0", "object": "frame of the observation "
                          "pose", "grasp": "TCP (panda_grasptarget): z approach, y closing"},
               "robot": {"urdf": "franka_panda/panda.urdf", "base_position": None,
                         "tcp_link": "panda_grasptarget"},
               "goal": str(goal), "goal_type": goal_id,
-              "types": [t.to_dict() for t in types], "timings": {}}
+              "types": [t.to_dict() for t in types],
+              "observed_type": next((t.id for t in types if t.id not in predicted_ids), None),
+              "timings": {}}
     start = time.perf_counter()
-    planner = RegraspPlanner(points, types, rng, config.planner)
+    try:
+        planner = RegraspPlanner(points, types, rng, config.planner,
+                                 extra_downs=gravity_direction(rotation_in)[None])
+    except PlanningError as error:          # e.g. no antipodal grasp fits the hand
+        result.update(plan=None, one_step=None, success=False, reason=str(error))
+        result["timings"]["grasps"] = round(time.perf_counter() - start, 3)
+        return result
     result["robot"]["base_position"] = planner.scene.base_position.tolist()
     result["grasp_candidates"] = len(planner.grasps)
+    # Placement quality per type (score × support width, planner.placement_quality): the
+    # planner's preference among equally short plans.
+    result["type_quality"] = {str(k): round(v, 4) for k, v in planner.quality.items()}
     result["timings"]["grasps"] = round(time.perf_counter() - start, 3)
     result["initial"] = _pose_dict(rotation_in, position_in, planner, goal_id)
     try:
@@ -127,6 +178,14 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
         planner.close()
 
 
+def _at_node(outcome, node, config: RegraspConfig) -> bool:
+    """Whether a placed object rests at its planned node, within the tolerances."""
+    return bool(not outcome.tipped
+                and np.linalg.norm(outcome.position - node.position) <= config.node_distance
+                and geodesic_distance(outcome.rotation, node.rotation)
+                <= np.deg2rad(config.node_angle_deg))
+
+
 def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, result: dict,
              gui: bool, config: RegraspConfig) -> None:
     if obj is None:
@@ -136,30 +195,41 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         body = scene.world.add_object(obj, visual=gui)
         scene.world.set_pose(body, rotation, position)
         settle(scene.world, body, RestConfig(max_time=2.0))
-        executor = Executor(scene, body, planner.scene, config.execution)
+        executor = Executor(scene, body, planner.scene, config.execution, points=planner.points)
         reason = ""
-        for index in range(config.planner.max_steps):
+        steps = list(plan.steps)
+        for index in range(config.max_executed_steps):
             rotation, position = scene.world.pose(body)
             if planner.in_type(rotation, goal):
                 break
-            if index > 0:
+            if not steps:
                 try:
-                    plan = planner.plan(rotation, position, goal,
-                                        max_steps=config.planner.max_steps - index)
+                    steps = list(planner.plan(rotation, position, goal).steps)
                 except PlanningError as error:
                     reason = f"replanning after step {index}: {error}"
                     break
-            step = plan.steps[0]
+            step = steps.pop(0)
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
             if not outcome.ok:
                 reason = outcome.reason
                 break
+            if not _at_node(outcome, step.place, config):
+                # Off the planned node (tipped, or settled elsewhere): replan from where
+                # the tracker sees it. Close to it, the rest of the plan stays valid: its
+                # grasps were checked at the node, and a few mm are within the opening
+                # margin of the fingers (a replan would check only a random subset of the
+                # grasps at the new pose and could miss the planned one).
+                steps = []
         rotation, position = scene.world.pose(body)
         success = planner.in_type(rotation, goal)
+        tipped = sum(bool(e["outcome"]["tipped"]) for e in executed)
         if not success and not reason:
-            reason = (f"object ended {np.rad2deg(angle_between(gravity_direction(rotation), planner.types[goal].down)):.0f}° "
-                      f"from the goal type after {len(executed)} steps")
+            off = np.rad2deg(angle_between(gravity_direction(rotation), planner.types[goal].down))
+            reason = f"object ended {off:.0f}° from the goal type after {len(executed)} steps"
+        if not success and tipped:
+            reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
         result.update(executed=executed, steps=len(executed), success=bool(success),
+                      tipped_placements=tipped,
                       reason="" if success else reason,
                       final=_pose_dict(rotation, position, planner, goal))

@@ -1,0 +1,85 @@
+"""Static stability of a placement estimated from the observed cloud alone.
+
+The planner never sees the mesh or the true centre of mass, so both are estimated from the
+cloud: the support is the convex hull (in the table plane) of the cloud points within
+``band`` of the lowest one, and the centre of mass is the centroid of the cloud's convex
+hull taken as a uniform solid (less biased by where the camera saw the part densely than the
+mean of the points). From them:
+
+* ``margin``: distance from the centre of mass's projection to the nearest support edge
+  (negative outside), metres;
+* ``tip_angle``: atan(margin / height of the centre of mass), the tilt that tips the part
+  over its nearest edge, radians. A T-nut on its long side: about 3°; lying flat: 40°+;
+* ``edge_normal``: the outward world-xy normal of that nearest edge. Placing the part
+  leaned slightly *towards* it (that edge touches first) makes it settle onto its face
+  instead of rolling on over the edge (:meth:`stableplace.regrasp.execute.Executor._leaned`).
+
+All poses are object frame → world (z up, table z = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+
+@dataclass(frozen=True)
+class Support:
+    margin: float
+    tip_angle: float
+    edge_normal: np.ndarray        # (3,) world, horizontal, unit
+    width: float                   # smallest extent of the support polygon, metres
+
+    def to_dict(self) -> dict:
+        return {"margin_mm": round(1000 * self.margin, 2),
+                "tip_angle_deg": round(float(np.rad2deg(self.tip_angle)), 2),
+                "width_mm": round(1000 * self.width, 2)}
+
+
+def com_estimate(points: np.ndarray) -> np.ndarray:
+    """Centroid of the solid convex hull of an object-frame cloud (uniform density)."""
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        return points.mean(axis=0)
+    centre = points[hull.vertices].mean(axis=0)
+    total, moment = 0.0, np.zeros(3)
+    for simplex in hull.simplices:           # tetrahedra from an inner point to each facet
+        a, b, c = points[simplex]
+        volume = abs(np.dot(a - centre, np.cross(b - centre, c - centre))) / 6.0
+        total += volume
+        moment += volume * (a + b + c + centre) / 4.0
+    return moment / total if total > 0 else centre
+
+
+def support_of(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
+               band: float = 0.0012) -> Support:
+    """Support polygon and tipping margin of the cloud ``points`` (object frame) placed
+    with ``rotation`` (object → world); the xy position does not matter."""
+    world = points @ np.asarray(rotation).T
+    low = world[world[:, 2] <= world[:, 2].min() + band]
+    com_world = np.asarray(rotation) @ com
+    height = max(1e-4, float(com_world[2] - world[:, 2].min()))
+    xy = low[:, :2]
+    try:
+        hull = ConvexHull(xy)
+    except (QhullError, ValueError):
+        return Support(0.0, 0.0, np.array([1.0, 0.0, 0.0]), 0.0)
+    # Each hull equation: n·p + d ≤ 0 inside, n the outward unit normal.
+    distances = -(hull.equations[:, :2] @ com_world[:2] + hull.equations[:, 2])
+    nearest = int(np.argmin(distances))
+    margin = float(distances[nearest])
+    normal = np.array([*hull.equations[nearest, :2], 0.0])
+    widths = [np.ptp(xy @ eq[:2]) for eq in hull.equations]
+    return Support(margin, float(np.arctan2(margin, height)), normal, float(min(widths)))
+
+
+def lean_rotation(edge_normal: np.ndarray, angle: float) -> np.ndarray:
+    """World rotation that raises the side of a placement towards ``edge_normal`` by
+    ``angle`` (radians): the rotation about the horizontal axis z × n, negated."""
+    axis = np.cross(edge_normal, [0.0, 0.0, 1.0])
+    axis /= np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)

@@ -1,0 +1,76 @@
+"""The ``regrasp`` and ``evaluate-regrasp`` commands, run as a user runs them.
+
+Plan-only with the oracle placements (fast: no prediction, no execution); errors are one
+``error:`` line and exit status 2 (stableplace.errors).
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+CLI = [sys.executable, "-m", "stableplace"]
+
+
+def run(*args):
+    return subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def t_nut_mesh(tmp_path_factory):
+    out = tmp_path_factory.mktemp("regrasp") / "t_nut.stl"
+    result = run("objects", "make", "t_nut", "--split", "test", "-o", out)
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements(
+        t_nut_mesh, tmp_path):
+    out = tmp_path / "plan.json"
+    result = run("regrasp", t_nut_mesh, "--placements", "oracle", "-o", out)
+    assert result.returncode == 0, result.stderr
+    assert "2-step plan" in result.stdout and "one step impossible" in result.stdout
+    data = json.loads(out.read_text())
+    assert data["format"] == "stableplace-regrasp-plan/1"
+    assert data["placements"] == "oracle"
+    assert data["one_step"]["possible"] is False
+    plan = data["plan"]
+    assert len(plan["steps"]) >= 2 and plan["type_sequence"][-1] == data["goal_type"]
+    for step in plan["steps"]:
+        grasp = step["grasp"]
+        assert len(grasp["pose"]) == 4 and len(grasp["contacts"]) == 2
+        for end in ("pick", "place"):
+            assert len(step[end]["object_rotation"]) == 3
+            assert len(step[end]["object_position"]) == 3
+            for joints in ("q_approach", "q_grasp", "q_lift"):
+                assert len(step[end]["joints"][joints]) == 7
+    middle = plan["intermediate_placements"]
+    assert len(middle) == len(plan["steps"]) - 1
+    assert middle[0]["node"] == plan["steps"][0]["place"]["node"] \
+        == plan["steps"][1]["pick"]["node"]
+    assert "success" not in data and "executed" not in data     # not executed
+
+
+@pytest.mark.parametrize("args, message", [
+    (("no_such_part",), "no_such_part"),
+    (("t_nut", "--placements", "guessed"), "placement source"),
+    (("t_nut", "--goal", "upside", "--placements", "oracle"), "goal"),
+])
+def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
+    result = run("regrasp", *args, "-o", tmp_path / "plan.json")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
+    assert not (tmp_path / "plan.json").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--tasks", "0"), "--tasks"),
+    (("--objects", "no_such_part"), "no_such_part"),
+])
+def test_evaluate_regrasp_argument_errors(args, message):
+    result = run("evaluate-regrasp", *args)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
