@@ -107,8 +107,9 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
                "reason": result.get("reason", ""), "timings": timings,
                "report": str(report)}
     write_json_atomic(out / "summary.json", summary)
-    outcome = ("flipped in {} steps".format(summary["steps_executed"]) if summary["success"]
-               else f"flip failed: {summary['reason']}")
+    steps = summary["steps_executed"]
+    outcome = (f"flipped in {steps} executed step{'s' if steps != 1 else ''}"
+               if summary["success"] else f"flip failed: {summary['reason']}")
     constrained = {True: "one pick-and-place could flip it", False: "one pick-and-place "
                    "cannot flip it", None: "no plan"}[summary["one_step_possible"]]
     return "\n".join([

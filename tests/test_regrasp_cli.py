@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+from browser import render_in_chromium
 
 CLI = [sys.executable, "-m", "stableplace"]
 
@@ -28,7 +29,8 @@ def t_nut_mesh(tmp_path_factory):
 def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements(
         t_nut_mesh, tmp_path):
     out = tmp_path / "plan.json"
-    result = run("regrasp", t_nut_mesh, "--placements", "oracle", "-o", out)
+    report = tmp_path / "regrasp.html"
+    result = run("regrasp", t_nut_mesh, "--placements", "oracle", "-o", out, "--report", report)
     assert result.returncode == 0, result.stderr
     assert "2-step plan" in result.stdout and "one step impossible" in result.stdout
     data = json.loads(out.read_text())
@@ -50,6 +52,10 @@ def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements
     assert middle[0]["node"] == plan["steps"][0]["place"]["node"] \
         == plan["steps"][1]["pick"]["node"]
     assert "success" not in data and "executed" not in data     # not executed
+    seen = render_in_chromium(report, tmp_path)
+    assert seen["sections"] == ["observation", "types", "regrasp", "timings"]
+    # the cloud, the initial placement and a pick and a place frame per planned step
+    assert len(seen["images"]) == 2 + 2 * len(plan["steps"]) and all(seen["images"])
 
 
 @pytest.mark.parametrize("args, message", [

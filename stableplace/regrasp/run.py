@@ -23,7 +23,8 @@ def load_source(source, scale: float = 1.0):
 
 
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
-                   noises=1024, seed=0, scale=1.0, out: Path | None = None) -> dict:
+                   noises=1024, seed=0, scale=1.0, out: Path | None = None,
+                   report: Path | None = None) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
@@ -56,7 +57,28 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                                    f"failed ({data['reason']})"))
     if out is not None:
         write_json_atomic(out, data)
+    if report is not None:
+        write_regrasp_report(report, obj, cloud, data)
     return data
+
+
+def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
+    """The HTML report of one regrasp: observed cloud, the types planned with, the plan."""
+    import tempfile
+
+    from stableplace.demo import regrasp_section
+    from stableplace.html_report import HtmlReport
+    from stableplace.report_sections import observation_section, timings_section
+    report = HtmlReport(f"stableplace regrasp: {obj.name}")
+    with tempfile.TemporaryDirectory() as images:
+        observation_section(report, cloud, Path(images), str(data.get("input")))
+        report.section("Placement types planned with", "types").table(
+            ["type", "score", "gravity direction (object frame)"],
+            [[t["id"], f"{t['score']:.3f}", " ".join(f"{v:+.2f}" for v in t["down"])]
+             for t in data.get("types", [])])
+        regrasp_section(report, obj, data, Path(images))
+        timings_section(report, data.get("timings", {}))
+        return report.write(path)
 
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
