@@ -129,6 +129,22 @@ def test_evaluate_cli_writes_metrics_tables_and_figures(tiny_dataset, weights_fo
     # A rerun finds every object done and rewrites the same report.
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode == 0 and json.loads(again.stdout) == printed
+    # A method added later is computed alone; the finished ones stay as they were (a
+    # marker in a finished entry survives, it would not if the entry were recomputed).
+    before = {}
+    for path in (out / "objects").glob("*.json"):
+        data = json.loads(path.read_text())
+        data["methods"]["ours"]["marker"] = True
+        path.write_text(json.dumps(data))
+        before[path.name] = data
+    more = [*command[:command.index("--methods") + 1], "ours,g_random",
+            *command[command.index("--methods") + 2:]]
+    added = subprocess.run(more, capture_output=True, text=True)
+    assert added.returncode == 0, added.stderr
+    for name, old in before.items():
+        new = json.loads((out / "objects" / name).read_text())
+        assert set(new["methods"]) == set(old["methods"]) | {"g_random"}
+        assert new["methods"]["ours"] == old["methods"]["ours"]
 
 
 def test_evaluate_cli_rejects_unknown_methods_and_missing_objects(tmp_path):

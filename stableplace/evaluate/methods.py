@@ -100,18 +100,25 @@ class MethodRunner:
         return Pipeline(stages, self.config, self.device, refine=refine)
 
     def run(self, cloud: PointCloud, pose_in: tuple[np.ndarray, np.ndarray], obj,
-            rng: np.random.Generator) -> dict[str, MethodOutput]:
-        """Every chosen method on one observed cloud of ``obj`` at pose ``pose_in``."""
+            rng: np.random.Generator, methods: list[str] | None = None
+            ) -> dict[str, MethodOutput]:
+        """The chosen methods (default: all the runner loaded) on one observed cloud of
+        ``obj`` at pose ``pose_in``.
+
+        The random methods draw from ``rng`` in the runner's method order, so a run of the same
+        methods repeats exactly; methods added to a finished evaluation get other draws.
+        """
+        chosen = [m for m in self.methods if methods is None or m in methods]
         outputs: dict[str, MethodOutput] = {}
         rotation_in = np.asarray(pose_in[0])
-        learned = [m for m in self.methods if m in GENERATOR_OF]
+        learned = [m for m in chosen if m in GENERATOR_OF]
         if learned:
             outputs.update(self._learned(cloud, rotation_in, learned, rng))
-        if "hull_cloud" in self.methods:
+        if "hull_cloud" in chosen:
             shape, com = hull.cloud_hull_and_com(cloud.points)
             placements = hull.hull_placements(shape, com, cloud.points.mean(axis=0))
             outputs["hull_cloud"] = MethodOutput(placements[:self.select])
-        if "hull_mesh" in self.methods:
+        if "hull_mesh" in chosen:
             to_object = (rotation_in.T, -rotation_in.T @ np.asarray(pose_in[1]))
             placements = hull.hull_placements(obj.mesh, obj.com, cloud.points.mean(axis=0),
                                               to_object)

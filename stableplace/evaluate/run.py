@@ -57,7 +57,7 @@ def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
     type_down, type_owner = record.types["down"], record.types["down_type"]
     centroid = cloud.points.mean(axis=0)
     start = time.perf_counter()
-    outputs = runner.run(cloud, (rotation_in, position_in), record.obj, rng)
+    outputs = runner.run(cloud, (rotation_in, position_in), record.obj, rng, methods)
     predict_seconds = time.perf_counter() - start
     result = {"name": record.obj.name, "category": record.obj.category,
               "type_count": record.type_count, "initial_type": initial_type,
