@@ -119,8 +119,14 @@ def limit_correction(plane: torch.Tensor, turned: torch.Tensor, max_deg: float
     wild = cosine < np.cos(np.deg2rad(max_deg))
     if wild.any():
         plane = plane.clone()
-        plane[wild] = 0.0
-        plane[wild, 2] = turned[wild][..., 2].min(dim=-1).values
+        plane[wild] = lowest_point_plane(turned[wild])
+    return plane
+
+
+def lowest_point_plane(turned: torch.Tensor) -> torch.Tensor:
+    """v of the horizontal plane through each cloud's lowest point: no tilt at all."""
+    plane = torch.zeros(len(turned), 3, dtype=turned.dtype, device=turned.device)
+    plane[:, 2] = turned[..., 2].min(dim=-1).values
     return plane
 
 
@@ -196,6 +202,12 @@ class Pipeline:
         noise = model.sample_noise(1, self.config.noises, generator, self.device)
         return model(points[None], noise)[0]
 
+    def generate_distinct(self, points: torch.Tensor) -> torch.Tensor:
+        """G's outputs without yaw-equivalent near-duplicates (:func:`prune_orientations`)."""
+        generated = self.generate(points)
+        return generated[prune_orientations(generated, self.config.duplicate_deg,
+                                            self.config.max_orientations)]
+
     @torch.no_grad()
     def place(self, points: torch.Tensor, rotations: torch.Tensor
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -207,8 +219,7 @@ class Pipeline:
                                for chunk in turned.split(self.config.batch_size)])
             plane = limit_correction(plane, turned, self.config.max_correction_deg)
         else:  # G + D ablation: the turned cloud keeps its orientation
-            plane = torch.zeros(len(turned), 3, device=turned.device)
-            plane[:, 2] = turned[..., 2].min(dim=1).values
+            plane = lowest_point_plane(turned)
         placed, align, translation = align_plane_to_table(turned, plane)
         placed, translation = rest_on_lowest_point(placed, translation)
         return align @ rotations, translation, placed
@@ -229,9 +240,7 @@ class Pipeline:
         timings = {}
         start = time.perf_counter()
         points, centroid, radius = self.normalised_input(cloud)
-        generated = self.generate(points)
-        generated = generated[prune_orientations(generated, self.config.duplicate_deg,
-                                                 self.config.max_orientations)]
+        generated = self.generate_distinct(points)
         timings["generate"] = time.perf_counter() - start
         start = time.perf_counter()
         total, translation, placed = self.place(points, generated)

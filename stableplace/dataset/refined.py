@@ -45,16 +45,14 @@ def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count
     """``count`` refined placements of one object with their simulated labels."""
     import torch
 
-    from stableplace.predict import placed_object_pose, prune_orientations
+    from stableplace.predict import placed_object_pose
     from stableplace.sim.stability import check_placement
     from stableplace.sim.world import World
     index = int(rng.integers(record.observation_count))
     cloud, rotation_in, position_in = record.observation(index)
     with torch.no_grad():
         points, centroid, radius = pipeline.normalised_input(cloud)
-        generated = pipeline.generate(points)
-        generated = generated[prune_orientations(generated, pipeline.config.duplicate_deg,
-                                                 pipeline.config.max_orientations)]
+        generated = pipeline.generate_distinct(points)
         total, translation, placed = pipeline.place(points, generated)
     placements = pipeline.placements(generated, total, translation,
                                      torch.zeros(len(generated)), centroid, radius)
