@@ -14,6 +14,7 @@ from typing import Optional
 import typer
 
 from stableplace.errors import StableplaceError
+from stableplace.parallel import Executor
 
 app = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
                   help="Diverse stable placements of rigid objects on a plane, and regrasping.")
@@ -75,7 +76,13 @@ def dataset_build(
         observations: int = typer.Option(4, help="Observed clouds per object, in stable "
                                                  "initial placements cycling through types."),
         seed: int = typer.Option(0, help="Simulation seed."),
-        workers: int = typer.Option(1, help="Worker processes."),
+        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
+                                            "of the local Ray instance)."),
+        executor: str = typer.Option("process", help="process (a local pool) or ray "
+                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
+        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
+                                              "running cluster ('auto' or HOST:PORT); "
+                                              "default: start a local instance."),
         overwrite: bool = typer.Option(False, help="Rebuild finished objects."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
@@ -83,14 +90,15 @@ def dataset_build(
     if drops < 1 or min(placements, observations) < 0 or min(workers, objects_per_category) < 1:
         raise StableplaceError("--drops, --workers and --objects-per-category must be "
                                "positive, --placements and --observations not negative")
+    run_on = Executor(executor, workers, address)
     if meshes:
         from stableplace.objects.meshio import load_objects
         specs = object_specs(load_objects(list(meshes), scale=scale))
     else:
         specs = catalog_specs(split, objects_per_category, _split_list(categories))
     recipe = Recipe(drops=drops, placements=placements, observations=observations, seed=seed)
-    manifest = build_dataset(out, specs, recipe, workers=workers, overwrite=overwrite,
-                             show_progress=not quiet)
+    manifest = build_dataset(out, specs, recipe, run_on,
+                             overwrite=overwrite, show_progress=not quiet)
     typer.echo(f"{len(manifest['objects'])} objects in {out}")
 
 
@@ -101,15 +109,22 @@ def dataset_label_refined(
                                                           "(default: the bundled weights)."),
         per_object: int = typer.Option(32, help="Refined placements labelled per object."),
         seed: int = typer.Option(0, help="Seed."),
-        workers: int = typer.Option(1, help="Worker processes."),
+        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
+                                            "of the local Ray instance)."),
+        executor: str = typer.Option("process", help="process (a local pool) or ray "
+                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
+        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
+                                              "running cluster ('auto' or HOST:PORT); "
+                                              "default: start a local instance."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Label R's own outputs on training objects by simulation: D's hard negatives."""
     from stableplace.dataset.refined import label_dataset
     if min(per_object, workers) < 1:
         raise StableplaceError("--per-object and --workers must be positive")
+    run_on = Executor(executor, workers, address)
     if not (data / "manifest.json").is_file():
         raise StableplaceError(f"{data}: not a stableplace dataset folder (no manifest.json)")
-    summary = label_dataset(data, weights, per_object, seed, workers, not quiet)
+    summary = label_dataset(data, weights, per_object, seed, run_on, not quiet)
     share = summary["stable"] / max(summary["placements"], 1)
     typer.echo(f"{summary['labelled']} objects labelled, {summary['placements']} placements, "
                f"{100 * share:.1f} % stable -> {data / 'refined'}")
@@ -238,7 +253,13 @@ def evaluate_command(
         weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
                                                           "(default: the bundled weights)."),
         seed: int = typer.Option(0, help="Seed of the initial placements and the noises."),
-        workers: int = typer.Option(1, help="Worker processes."),
+        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
+                                            "of the local Ray instance)."),
+        executor: str = typer.Option("process", help="process (a local pool) or ray "
+                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
+        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
+                                              "running cluster ('auto' or HOST:PORT); "
+                                              "default: start a local instance."),
         quiet: bool = typer.Option(False, help="No progress bars."),
         as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON.")):
     """The paper's evaluation: accuracy and diversity of every method on unseen objects."""
@@ -252,11 +273,12 @@ def evaluate_command(
     if min(select, noises, workers, objects_per_category) < 1:
         raise StableplaceError("--select, --noises, --workers and --objects-per-category "
                                "must be positive")
+    run_on = Executor(executor, workers, address)
     records = ground_truth(objects, out / "ground_truth", objects_per_category,
-                           workers=workers, show_progress=not quiet)
+                           executor=run_on, show_progress=not quiet)
     config = EvaluationConfig(tuple(chosen), select, noises, seed,
                               str(weights) if weights else None)
-    results = evaluate_objects(records, config, out, workers, show_progress=not quiet)
+    results = evaluate_objects(records, config, out, run_on, show_progress=not quiet)
     summary = write_report(results, chosen, out, {**config.__dict__, "methods": chosen})
     averages = {m: {"accuracy": v["accuracy"], "diversity": v["diversity"]}
                 for m, v in summary["methods"].items()}

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import zlib
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
 from stableplace.errors import DatasetError
 from stableplace.geometry.rotations import matrix_to_quat, rotation_about_z
 from stableplace.objects.rigid import RigidObject
+from stableplace.parallel import Executor, run_tasks
 from stableplace.sim.drops import DropConfig, drop_object
 from stableplace.sim.observe import ObservationConfig, observe_placement
 from stableplace.sim.placements import sample_touching_placements
@@ -179,11 +179,8 @@ def surface_sample(obj: RigidObject, count: int, rng: np.random.Generator
             "normals": np.asarray(obj.mesh.face_normals[faces], dtype=np.float32)}
 
 
-def _build_one(spec: ObjectSpec, recipe: Recipe, root: Path) -> dict:
-    record = build_record(spec.load(), recipe)
-    path = object_path(root, spec.name)
-    write_object(path, record)
-    return summarize(record, path)
+def _build_one(spec: ObjectSpec, recipe: Recipe) -> ObjectRecord:
+    return build_record(spec.load(), recipe)
 
 
 def plan_build(root: Path, specs: list[ObjectSpec], recipe: Recipe, overwrite: bool
@@ -215,12 +212,15 @@ def remove_stale_temporaries(root: Path) -> None:
         stale.unlink(missing_ok=True)
 
 
-def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe, workers: int = 1,
-                  overwrite: bool = False, show_progress: bool = True) -> dict:
+def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe,
+                  executor: Executor = Executor(), overwrite: bool = False,
+                  show_progress: bool = True) -> dict:
     """Build (or finish building) a dataset folder and return its manifest.
 
-    The manifest is rewritten after every finished object, so it always lists exactly the
-    complete object files, whenever the build is interrupted.
+    Workers (processes or Ray tasks, :mod:`stableplace.parallel`) simulate; this process
+    writes each object file atomically as it arrives and rewrites the manifest after it,
+    so the manifest always lists exactly the complete object files, whenever the build is
+    interrupted.
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -241,21 +241,12 @@ def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe, workers: 
     bar = tqdm(total=len(specs), initial=len(done), unit="object", disable=not show_progress,
                desc="dataset")
     try:
-        if workers <= 1:
-            for spec in todo:
-                entries[spec.name] = _build_one(spec, recipe, root)
-                save_manifest()
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                running = {pool.submit(_build_one, spec, recipe, root) for spec in todo}
-                while running:
-                    finished, running = wait(running, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        summary = future.result()
-                        entries[summary["name"]] = summary
-                        save_manifest()
-                        bar.update(1)
+        for record in run_tasks(_build_one, [(spec, recipe) for spec in todo], executor):
+            path = object_path(root, record.obj.name)
+            write_object(path, record)
+            entries[record.obj.name] = summarize(record, path)
+            save_manifest()
+            bar.update(1)
     finally:
         bar.close()
     return save_manifest()

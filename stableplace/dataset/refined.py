@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import os
 import tempfile
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from tqdm import tqdm
 from stableplace.dataset.storage import (ObjectRecord, object_files, read_object, safe_name,
                                          write_json_atomic)
 from stableplace.geometry.rotations import matrix_to_quat
+from stableplace.parallel import Executor, run_tasks
 
 REFINED_DIR = "refined"
 
@@ -93,26 +93,28 @@ def _init(weights: str | None) -> None:
     _PIPELINE["pipeline"] = Pipeline(load_pipeline(Path(weights) if weights else None))
 
 
-def _label_one(path: Path, data: Path, count: int, seed: int) -> tuple[str, int, int]:
+def _label_one(record: ObjectRecord, count: int, seed: int) -> tuple[str, dict]:
     import zlib
-    record = read_object(path)
     rng = np.random.default_rng([seed, zlib.crc32(record.obj.name.encode())])
-    arrays = label_record(record, _PIPELINE["pipeline"], rng, count)
-    _save(refined_path(data, record.obj.name), arrays)
-    return record.obj.name, int(arrays["stable"].sum()), len(arrays["stable"])
+    return record.obj.name, label_record(record, _PIPELINE["pipeline"], rng, count)
 
 
 def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed: int = 0,
-                  workers: int = 1, show_progress: bool = True) -> dict:
-    """Label ``count`` refined placements of every training-split object of a dataset."""
+                  executor: Executor = Executor(), show_progress: bool = True) -> dict:
+    """Label ``count`` refined placements of every training-split object of a dataset.
+
+    Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
+    object's file atomically as it arrives.
+    """
     data = Path(data)
-    files = object_files(data)
     todo = []
-    for path in files:
+    for path in object_files(data):
         record = read_object(path)
         if (record.obj.split in ("train", "custom") and record.observation_count > 0
                 and not refined_path(data, record.obj.name).is_file()):
             todo.append(path)
+    # Records are read one at a time as workers free up, not all at once.
+    tasks = ((read_object(path), count, seed) for path in todo)
     write_json_atomic(data / REFINED_DIR / "info.json",
                       {"weights": str(weights) if weights else "bundled", "per_object": count,
                        "seed": seed, "note": "validation objects are labelled too; "
@@ -120,22 +122,11 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
     bar = tqdm(total=len(todo), unit="object", desc="label", disable=not show_progress)
     stable = total = 0
     try:
-        if workers <= 1:
-            _init(str(weights) if weights else None)
-            for path in todo:
-                _, s, n = _label_one(path, data, count, seed)
-                stable, total = stable + s, total + n
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(workers, initializer=_init,
-                                     initargs=(str(weights) if weights else None,)) as pool:
-                running = {pool.submit(_label_one, p, data, count, seed) for p in todo}
-                while running:
-                    finished, running = wait(running, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        _, s, n = future.result()
-                        stable, total = stable + s, total + n
-                        bar.update(1)
+        for name, arrays in run_tasks(_label_one, tasks, executor, initializer=_init,
+                                      initargs=(str(weights) if weights else None,)):
+            _save(refined_path(data, name), arrays)
+            stable, total = stable + int(arrays["stable"].sum()), total + len(arrays["stable"])
+            bar.update(1)
     finally:
         bar.close()
     return {"labelled": len(todo), "placements": total, "stable": stable}

@@ -12,6 +12,7 @@ from pathlib import Path
 from stableplace.dataset.build import Recipe, build_dataset, catalog_specs, object_specs
 from stableplace.dataset.storage import MANIFEST, ObjectRecord, object_files, read_object
 from stableplace.errors import StableplaceError
+from stableplace.parallel import Executor
 
 #: Ground truth of evaluated objects: the paper's 1000 drops, one observation (the initial
 #: placement); no touching placements (only D's training needs them).
@@ -19,7 +20,7 @@ EVALUATION_RECIPE = Recipe(drops=1000, placements=0, observations=1, seed=0)
 
 
 def ground_truth(objects: list[str], folder: Path, objects_per_category: int = 9,
-                 recipe: Recipe = EVALUATION_RECIPE, workers: int = 1,
+                 recipe: Recipe = EVALUATION_RECIPE, executor: Executor = Executor(),
                  show_progress: bool = True) -> list[ObjectRecord]:
     """Records of the objects to evaluate, building what is missing into ``folder``.
 
@@ -42,6 +43,6 @@ def ground_truth(objects: list[str], folder: Path, objects_per_category: int = 9
             raise StableplaceError(f"no such file or folder: {missing[0]} (--objects takes "
                                    f"'test', a dataset folder, or mesh files/folders)")
         specs = object_specs(load_objects(objects))
-    build_dataset(folder, specs, recipe, workers=workers, show_progress=show_progress)
+    build_dataset(folder, specs, recipe, executor, show_progress=show_progress)
     names = {s.name for s in specs}
     return [r for r in (read_object(p) for p in object_files(folder)) if r.obj.name in names]

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import time
 import zlib
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from tqdm import tqdm
 from stableplace.dataset.storage import ObjectRecord, safe_name, write_json_atomic
 from stableplace.evaluate import metrics
 from stableplace.evaluate.methods import MethodRunner, prediction_config
+from stableplace.parallel import Executor, run_tasks
 from stableplace.predict import placed_object_pose
 
 #: Labelled refined placements per object for the precision–recall curves of D and D_PN2
@@ -130,11 +130,13 @@ def _worker_init(config: EvaluationConfig) -> None:
                                      config.select)
 
 
-def _evaluate_into(record: ObjectRecord, config: EvaluationConfig, out: Path,
-                   methods: list[str]) -> str:
-    runner = _WORKER.get("runner")
-    result = evaluate_object(record, config, runner, methods)
-    path = result_path(out, record.obj.name)
+def _evaluate_in_worker(record: ObjectRecord, config: EvaluationConfig,
+                       methods: list[str]) -> dict:
+    return evaluate_object(record, config, _WORKER.get("runner"), methods)
+
+
+def _save_result(out: Path, result: dict) -> None:
+    path = result_path(out, result["name"])
     if path.is_file():      # methods added to an earlier run: keep the finished ones
         old = json.loads(path.read_text())
         old["methods"].update(result["methods"])
@@ -142,34 +144,28 @@ def _evaluate_into(record: ObjectRecord, config: EvaluationConfig, out: Path,
         old.setdefault("pr", result.get("pr"))
         result = old
     write_json_atomic(path, result)
-    return record.obj.name
 
 
 def evaluate_objects(records: list[ObjectRecord], config: EvaluationConfig, out: Path,
-                     workers: int = 1, show_progress: bool = True) -> list[dict]:
-    """Evaluate every record not yet finished in ``out``; return all per-object results."""
+                     executor: Executor = Executor(), show_progress: bool = True
+                     ) -> list[dict]:
+    """Evaluate every record not yet finished in ``out``; return all per-object results.
+
+    Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
+    object's result file atomically as it arrives.
+    """
     out = Path(out)
     (out / "objects").mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", asdict(config))
-    todo = [(r, m) for r in records
+    todo = [(r, config, m) for r in records
             if (m := _missing_methods(out, r.obj.name, config.methods))]
     bar = tqdm(total=len(records), initial=len(records) - len(todo), unit="object",
                desc="evaluate", disable=not show_progress)
     try:
-        if workers <= 1:
-            _worker_init(config)
-            for record, methods in todo:
-                _evaluate_into(record, config, out, methods)
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(workers, initializer=_worker_init,
-                                     initargs=(config,)) as pool:
-                running = {pool.submit(_evaluate_into, r, config, out, m) for r, m in todo}
-                while running:
-                    finished, running = wait(running, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        future.result()
-                        bar.update(1)
+        for result in run_tasks(_evaluate_in_worker, todo, executor,
+                                initializer=_worker_init, initargs=(config,)):
+            _save_result(out, result)
+            bar.update(1)
     finally:
         bar.close()
     return [json.loads(result_path(out, r.obj.name).read_text()) for r in records]

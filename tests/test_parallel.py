@@ -1,0 +1,164 @@
+"""Executors: one process, a process pool and a local Ray instance give the same files."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import trimesh
+
+from stableplace.dataset.build import Recipe, build_dataset, object_specs
+from stableplace.dataset.storage import object_files, read_object
+from stableplace.errors import StableplaceError
+from stableplace.objects.meshio import load_objects
+from stableplace.parallel import Executor, run_tasks
+
+ray = pytest.importorskip("ray")
+CLI = [sys.executable, "-m", "stableplace"]
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ray_meshes")
+    (root / "parts").mkdir()
+    trimesh.creation.box((0.02, 0.03, 0.05)).export(root / "parts" / "brick.obj")
+    trimesh.creation.box((0.03, 0.03, 0.012)).export(root / "parts" / "tile.obj")
+    trimesh.creation.cylinder(radius=0.006, height=0.05, sections=24).export(
+        root / "parts" / "rod.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.01, sections=6).export(
+        root / "parts" / "hexdisc.obj")
+    return root
+
+
+@pytest.fixture
+def local_ray():
+    """A local Ray instance with two CPUs, started by the test as the issue asks."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # Tasks defined in this test module must travel by value: Ray's workers cannot
+    # import a file of the tests folder.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    yield
+    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    ray.shutdown()
+
+
+# The count lives in the environment: functions sent by value carry copies of their
+# module's globals, the process environment is the worker's own.
+_INIT_COUNT = "STABLEPLACE_TEST_INITIALISED"
+
+
+def _count_init():
+    os.environ[_INIT_COUNT] = str(int(os.environ.get(_INIT_COUNT, "0")) + 1)
+
+
+def _square_with_init_count(x):
+    return x * x, int(os.environ.get(_INIT_COUNT, "0"))
+
+
+def _fail_on_three(x):
+    if x == 3:
+        raise StableplaceError("object 3 is broken")
+    return x
+
+
+def test_process_pool_and_local_ray_write_identical_dataset_files(meshes, tmp_path,
+                                                                 local_ray):
+    specs = object_specs(load_objects([meshes / "parts"]))
+    recipe = Recipe(drops=60, placements=8, observations=1, seed=5)
+    build_dataset(tmp_path / "pool", specs, recipe, Executor("process", 2),
+                  show_progress=False)
+    build_dataset(tmp_path / "ray", specs, recipe, Executor("ray", 2), show_progress=False)
+    assert ray.is_initialized(), "a Ray instance the caller started must be left running"
+    pool_files, ray_files = object_files(tmp_path / "pool"), object_files(tmp_path / "ray")
+    assert [f.name for f in pool_files] == [f.name for f in ray_files]
+    assert len(ray_files) == 4
+    for a, b in zip(pool_files, ray_files):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert ((tmp_path / "pool" / "manifest.json").read_text()
+            == (tmp_path / "ray" / "manifest.json").read_text())
+
+
+def test_run_tasks_initialises_each_ray_worker_once_and_raises_the_task_error(local_ray):
+    results = list(run_tasks(_square_with_init_count, [(i,) for i in range(12)],
+                             Executor("ray", 2), initializer=_count_init))
+    assert sorted(r[0] for r in results) == [i * i for i in range(12)]
+    assert {r[1] for r in results} == {1}      # every task saw exactly one initialisation
+    with pytest.raises(StableplaceError, match="object 3 is broken"):
+        list(run_tasks(_fail_on_three, [(i,) for i in range(6)], Executor("ray", 2)))
+
+
+def test_process_pool_streams_results_and_raises_the_task_error():
+    executor = Executor("process", 2)
+    got = list(run_tasks(abs, ((-i,) for i in range(20)), executor))
+    assert sorted(got) == list(range(20))
+    with pytest.raises(StableplaceError, match="object 3 is broken"):
+        list(run_tasks(_fail_on_three, [(i,) for i in range(6)], executor))
+
+
+def test_executor_errors_are_one_line(monkeypatch, meshes, tmp_path):
+    with pytest.raises(StableplaceError, match="unknown executor"):
+        Executor("dask")
+    with pytest.raises(StableplaceError, match="--address is for --executor ray"):
+        Executor("process", address="auto")
+    monkeypatch.setitem(sys.modules, "ray", None)     # as if Ray were not installed
+    with pytest.raises(StableplaceError, match=r"pip install 'stableplace\[ray\]'"):
+        Executor("ray")
+    result = subprocess.run([*CLI, "dataset", "build", "--meshes", str(meshes), "--drops",
+                             "10", "--executor", "spark", "-o", str(tmp_path / "x")],
+                            capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "error: unknown executor 'spark'; choose one of process, ray"]
+    assert not (tmp_path / "x").exists()
+
+
+def test_killed_ray_build_loses_no_finished_object(meshes, tmp_path):
+    out = tmp_path / "ds"
+    args = [*CLI, "dataset", "build", "--meshes", str(meshes), "--drops", "300",
+            "--placements", "10", "--observations", "1", "-o", str(out), "--quiet",
+            "--executor", "ray", "--workers", "2"]
+    # Its own session: the kill takes the driver and the Ray processes it started, as a
+    # Ctrl-C or a job scheduler would.
+    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                               start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and not list((out / "objects").glob("*.h5")):
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
+    assert 1 <= len(finished) < 4
+    for path in (out / "objects").glob("*.h5"):
+        read_object(path)  # every final-named file is complete
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {o["file"] for o in manifest["objects"]} <= set(finished)
+    rerun = subprocess.run(args, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    after = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
+    assert len(after) == 4
+    assert all(after[name] == mtime for name, mtime in finished.items())
+    assert len(json.loads((out / "manifest.json").read_text())["objects"]) == 4
+    assert not list(Path(out / "objects").glob(".*.tmp"))
+
+
+def test_evaluate_on_ray_gives_the_results_of_one_process(tiny_dataset, weights_folder,
+                                                          tmp_path):
+    def evaluate(out, *executor):
+        command = [*CLI, "evaluate", "--objects", str(tiny_dataset), "-o", str(out),
+                   "--weights", str(weights_folder), "--noises", "16", "--methods",
+                   "ours,hull_cloud", "--select", "3", "--quiet", "--json", *executor]
+        result = subprocess.run(command, capture_output=True, text=True)
+        assert result.returncode == 0, result.stderr
+        return {p.name: json.loads(p.read_text())
+                for p in sorted((out / "objects").glob("*.json"))}
+
+    alone = evaluate(tmp_path / "one")
+    on_ray = evaluate(tmp_path / "ray", "--executor", "ray", "--workers", "2")
+    assert alone.keys() == on_ray.keys() and len(alone) == 2
+    for name in alone:
+        assert alone[name]["methods"] == on_ray[name]["methods"], name
+        assert alone[name]["d_to"] == on_ray[name]["d_to"], name
