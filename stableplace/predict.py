@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from stableplace.dataset.samples import choose_points, placed_input
-from stableplace.dataset.types import DEFAULT_BANDWIDTH, cluster_directions
+from stableplace.dataset.types import (DEFAULT_BANDWIDTH, ShapeComparer, cluster_directions,
+                                       merge_symmetric)
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.models.losses import refined_plane_vector
@@ -51,6 +52,7 @@ class Placement:
     score: float             # s_D
     type: int                # −1 for placements below the threshold
     generated: np.ndarray = field(repr=False)  # G's rotation before refinement
+    cluster: int = -1        # gravity-direction cluster; a type holds one or more
 
     @property
     def down(self) -> np.ndarray:
@@ -72,14 +74,19 @@ class Prediction:
     input_points: np.ndarray | None = field(default=None, repr=False)  # the world-frame cloud
 
     def types(self) -> list[dict]:
-        """Per type: id, count, best score, mean gravity direction (input frame)."""
+        """Per type: id, count, best score, gravity direction (input frame) of its best
+        cluster, and ``downs``: one per gravity-direction cluster it holds (several when
+        the cloud shows the placements are one shape turned, e.g. the rolls of a pin)."""
         out = []
         for type_id in sorted({p.type for p in self.placements}):
             members = [p for p in self.placements if p.type == type_id]
-            down = np.mean([p.down for p in members], axis=0)
+            downs = []
+            for cluster in dict.fromkeys(p.cluster for p in members):   # best first
+                down = np.mean([p.down for p in members if p.cluster == cluster], axis=0)
+                downs.append(np.round(down / np.linalg.norm(down), 6).tolist())
             out.append({"id": type_id, "count": len(members),
                         "score": round(max(p.score for p in members), 6),
-                        "down": np.round(down / np.linalg.norm(down), 6).tolist()})
+                        "down": downs[0], "downs": downs})
         return out
 
 
@@ -250,7 +257,7 @@ class Pipeline:
         timings["discriminate"] = time.perf_counter() - start
         start = time.perf_counter()
         placements = self.placements(generated, total, translation, scores, centroid, radius)
-        prediction = self.select(placements, centroid)
+        prediction = self.select(placements, centroid, cloud.points)
         timings["types"] = time.perf_counter() - start
         prediction.timings = timings
         prediction.input_points = cloud.points
@@ -268,21 +275,36 @@ class Pipeline:
                                                         scores.cpu().numpy(),
                                                         generated.cpu().numpy())]
 
-    def select(self, placements: list[Placement], centroid: np.ndarray) -> Prediction:
-        """Keep the placements above the score threshold and group them into types."""
+    def select(self, placements: list[Placement], centroid: np.ndarray,
+               points: np.ndarray | None = None) -> Prediction:
+        """Keep the placements above the score threshold and group them into types
+        (with the input cloud ``points``, symmetric copies become one type)."""
         kept = sorted((p for p in placements if p.score > self.config.score_threshold),
                       key=lambda p: -p.score)
         rejected = sorted((p for p in placements if p.score <= self.config.score_threshold),
                           key=lambda p: -p.score)
-        self._assign_types(kept)
+        self._assign_types(kept, centroid, points)
         return Prediction(kept, rejected, centroid, {})
 
-    def _assign_types(self, placements: list[Placement]) -> None:
+    def _assign_types(self, placements: list[Placement], centroid: np.ndarray,
+                      points: np.ndarray | None) -> None:
+        """Types as the ground truth defines them (``dataset.types``): MeanShift over the
+        gravity directions, then clusters whose placed clouds coincide up to a yaw are one
+        type (a pin's rolls, a square nut's four sides)."""
         if not placements:
             return
         labels = cluster_directions(np.stack([p.down for p in placements]),
                                     self.config.bandwidth)
-        # Number types by their best score, like the placements themselves.
-        order = {label: rank for rank, label in enumerate(dict.fromkeys(labels))}
+        # Clusters and types are numbered by their best score, like the placements.
+        clusters = {label: rank for rank, label in enumerate(dict.fromkeys(labels))}
+        groups = list(range(len(clusters)))
+        if points is not None and len(clusters) > 1:
+            best = {}
+            for placement, label in zip(placements, labels):
+                best.setdefault(clusters[label], placement)
+            comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid,
+                                              np.random.default_rng(self.config.seed))
+            groups = merge_symmetric(comparer, [best[c].rotation for c in range(len(best))])
         for placement, label in zip(placements, labels):
-            placement.type = order[label]
+            placement.cluster = clusters[label]
+            placement.type = groups[clusters[label]]

@@ -11,7 +11,6 @@ from stableplace.evaluate import hull, metrics
 from stableplace.evaluate.methods import check_methods, random_rotations_euler, select_by_type
 from stableplace.evaluate.report import summarise, table_latex, table_markdown
 from stableplace.errors import StableplaceError
-from stableplace.geometry.rotations import rotation_about_z
 from stableplace.predict import Placement, placed_object_pose
 from stableplace.sim.stability import check_placement
 from stableplace.sim.world import World

@@ -147,3 +147,52 @@ def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, 
     missing = subprocess.run([*cli, str(ply), "--weights", str(tmp_path)],
                              capture_output=True, text=True)
     assert missing.returncode == 2 and "no trained" in missing.stderr
+
+
+def _lying(roll_deg: float) -> np.ndarray:
+    """A z-axis cylinder laid on its side (axis along world x), rolled about its axis."""
+    from scipy.spatial.transform import Rotation
+    return (Rotation.from_euler("y", 90, degrees=True)
+            * Rotation.from_euler("z", roll_deg, degrees=True)).as_matrix()
+
+
+def test_cloud_comparer_merges_a_pins_rolls_and_keeps_a_boxs_faces():
+    import trimesh
+
+    from stableplace.dataset.types import ShapeComparer
+    rng = np.random.default_rng(0)
+    pin = trimesh.creation.cylinder(radius=0.005, height=0.04, sections=48)
+    pin_cloud = pin.sample(3000, seed=1)
+    comparer = ShapeComparer.of_cloud(pin_cloud, rng)
+    lying = [comparer.signature(_lying(roll)) for roll in (0, 40, 130)]
+    standing = comparer.signature(np.eye(3))
+    assert comparer.same(lying[0], lying[1]) and comparer.same(lying[0], lying[2])
+    assert not comparer.same(lying[0], standing)
+    box_cloud = trimesh.creation.box((0.02, 0.03, 0.05)).sample(3000, seed=2)
+    box = ShapeComparer.of_cloud(box_cloud, rng)
+    faces = [box.signature(r) for r in (np.eye(3), _lying(0), _lying(90))]
+    assert not any(box.same(faces[i], faces[j]) for i in range(3) for j in range(i))
+    # The opposite face of a box is the same shape turned.
+    flipped = box.signature(np.diag([1.0, -1.0, -1.0]))
+    assert box.same(faces[0], flipped)
+
+
+def test_predicted_types_merge_symmetric_clusters_into_one_type(untrained):
+    import trimesh
+
+    from stableplace.predict import Placement
+    pin = trimesh.creation.cylinder(radius=0.005, height=0.04, sections=48)
+    points = pin.sample(3000, seed=1) + [0.1, 0.0, 0.005]
+    centroid = points.mean(axis=0)
+    rotations = [_lying(roll) for roll in (0, 60, 120, 180)] + [np.eye(3)]
+    scores = [0.99, 0.98, 0.97, 0.96, 0.95]
+    placements = [Placement(r, np.zeros(3), s, -1, r) for r, s in zip(rotations, scores)]
+    pipeline = Pipeline(untrained)
+    prediction = pipeline.select(placements, centroid, points)
+    assert [p.type for p in prediction.placements] == [0, 0, 0, 0, 1]
+    types = prediction.types()
+    assert len(types) == 2 and len(types[0]["downs"]) == 4 and len(types[1]["downs"]) == 1
+    # Without the cloud every cluster is its own type (gravity directions differ).
+    alone = pipeline.select([Placement(r, np.zeros(3), s, -1, r)
+                             for r, s in zip(rotations, scores)], centroid)
+    assert len(alone.types()) == 5

@@ -119,6 +119,17 @@ def test_predicted_types_are_snapped_onto_hull_faces_and_merged():
     assert abs(snapped[0].height - size[2] / 2) < 1e-3
 
 
+def test_a_type_with_symmetric_copies_is_near_each_and_never_the_flip_of_one():
+    rolled = rotation_about_axis([1.0, 0.0, 0.0], np.pi)          # upside down
+    lying = PlacementType(0, np.eye(3), 0.01, 0.99, symmetric=(gravity_direction(rolled),))
+    side = PlacementType(1, rotation_about_axis([0.0, 1.0, 0.0], np.pi / 2), 0.01, 0.9)
+    assert lying.angle_to(gravity_direction(rolled)) < 1e-9
+    assert abs(lying.angle_to(gravity_direction(side.rotation)) - np.pi / 2) < 1e-9
+    # From the rolled copy the farthest *type* is the side one: the copy is the same type.
+    assert flip_type([lying, side], rolled).id == 1
+    assert lying.to_dict()["symmetric"] == [np.round(gravity_direction(rolled), 6).tolist()]
+
+
 @pytest.mark.slow
 def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
     """Execution: the arm really picks, carries and places; the object ends flipped."""

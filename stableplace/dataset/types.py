@@ -32,6 +32,10 @@ DEFAULT_BANDWIDTH = 0.15
 #: (A mean distance, tried first, merged the key's faces: they differ in a thin band only.)
 SPACING_FACTOR = 1.75
 EXTENT_FACTOR = 0.002
+#: An observed cloud's tolerance is this share of the mesh rule's: on 27 training parts
+#: (predicted types, ``ShapeComparer.of_cloud``) it merged 41 % of the pairs of clusters of
+#: one ground-truth type and none of two types; the full rule merged 3 % of those.
+CLOUD_TOLERANCE_SHARE = 0.75
 #: Quantile of the surface distances compared (robust to a few sampling outliers).
 DISTANCE_QUANTILE = 0.9
 #: A cluster with fewer members than this share of the drops (and at least 2) is noise.
@@ -62,24 +66,48 @@ class PlacementType:
 
 @dataclass
 class ShapeComparer:
-    """Compares placed shapes of one object by surface samples (a sparse and a dense one)."""
+    """Compares placed shapes of one object by surface samples (a sparse and a dense one).
 
-    obj: RigidObject
-    rng: np.random.Generator
-    sparse_count: int = 768
-    dense_count: int = 6144
+    Built from the true mesh (:meth:`of_object`, the ground truth) or from an observed
+    point cloud (:meth:`of_cloud`, the predictor). ``com`` is the point placed over the xy
+    origin; ``tolerance`` the distance under which two placed shapes coincide.
+    """
 
-    def __post_init__(self):
-        self.sparse = self.obj.surface_points(self.sparse_count, self.rng)
-        self.dense = self.obj.surface_points(self.dense_count, self.rng)
-        spacing = np.sqrt(self.obj.mesh.area / self.dense_count)
-        self.tolerance = SPACING_FACTOR * spacing + EXTENT_FACTOR * self.obj.extent
+    sparse: np.ndarray
+    dense: np.ndarray
+    com: np.ndarray
+    tolerance: float
+
+    @classmethod
+    def of_object(cls, obj: RigidObject, rng: np.random.Generator, sparse_count: int = 768,
+                  dense_count: int = 6144) -> "ShapeComparer":
+        sparse = obj.surface_points(sparse_count, rng)
+        dense = obj.surface_points(dense_count, rng)
+        spacing = np.sqrt(obj.mesh.area / dense_count)
+        return cls(sparse, dense, np.asarray(obj.com, float),
+                   SPACING_FACTOR * spacing + EXTENT_FACTOR * obj.extent)
+
+    @classmethod
+    def of_cloud(cls, points: np.ndarray, rng: np.random.Generator, sparse_count: int = 768,
+                 dense_count: int = 6144) -> "ShapeComparer":
+        """From an observed cloud: its centroid stands in for the centre of mass (any
+        point fixed to the object does, the same for every placement), and the sample
+        spacing is 2 × the median nearest-neighbour distance, the relation of
+        ``sqrt(area / N)`` to it for points spread uniformly on a surface."""
+        points = np.asarray(points, dtype=float)
+        dense = points[rng.permutation(len(points))[:dense_count]]
+        sparse = dense[:sparse_count]
+        nearest = cKDTree(dense).query(dense, k=2)[0][:, 1]
+        spacing = 2.0 * float(np.median(nearest))
+        extent = float(np.max(np.ptp(points, axis=0)))
+        return cls(sparse, dense, points.mean(axis=0), CLOUD_TOLERANCE_SHARE * (
+            SPACING_FACTOR * spacing + EXTENT_FACTOR * extent))
 
     def signature(self, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray, cKDTree]:
         """Sparse and dense samples of the placed shape, centre of mass over the xy origin,
         lowest point on z = 0, plus a KD-tree of the dense one."""
         dense = self.dense @ rotation.T
-        com = rotation @ self.obj.com
+        com = rotation @ self.com
         shift = np.array([com[0], com[1], dense[:, 2].min()])
         dense -= shift
         sparse = self.sparse @ rotation.T - shift
@@ -187,7 +215,7 @@ def placement_types(obj: RigidObject, rotations: np.ndarray, positions: np.ndarr
         centre /= np.linalg.norm(centre)
         centres.append(centre)
         medoids.append(members[np.argmax(down[labels == c] @ centre)])
-    groups = merge_symmetric(ShapeComparer(obj, rng), [rotations[m] for m in medoids])
+    groups = merge_symmetric(ShapeComparer.of_object(obj, rng), [rotations[m] for m in medoids])
     types = []
     for g in range(max(groups) + 1):
         in_group = [k for k, grp in enumerate(groups) if grp == g]
@@ -218,7 +246,7 @@ def quasi_static_types(obj: RigidObject, rng: np.random.Generator,
     keep = probabilities >= min_probability
     transforms, probabilities = transforms[keep], probabilities[keep]
     rotations = [t[:3, :3] for t in transforms]
-    groups = merge_symmetric(ShapeComparer(obj, rng), rotations)
+    groups = merge_symmetric(ShapeComparer.of_object(obj, rng), rotations)
     result = []
     for g in range(max(groups) + 1 if groups else 0):
         members = [k for k, grp in enumerate(groups) if grp == g]

@@ -168,7 +168,8 @@ class MethodRunner:
                 order = rng.permutation(len(placements))[:self.select]
                 selected = [placements[i] for i in order]
             else:
-                selected = select_by_type(pipeline.select(placements, centroid).placements,
+                selected = select_by_type(pipeline.select(placements, centroid,
+                                                          cloud.points).placements,
                                           self.select)
             extra = {"candidates": len(placements)}
             if method in ("ours", "d_pn2"):

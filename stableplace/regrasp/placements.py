@@ -2,7 +2,9 @@
 
 A :class:`PlacementType` is one pose (R, t) of the object resting on the table; every yaw
 about world z and every xy shift of it is the same type (DESIGN §1). Its object-frame
-gravity direction ``down`` = Rᵀ·(0, 0, −1) names it.
+gravity direction ``down`` = Rᵀ·(0, 0, −1) names it; a predicted type whose clusters the
+cloud shows to be one shape turned (a pin's rolls) also lists the others' directions
+(``symmetric``): the part rests alike in any of them.
 
 Object frame: the frame in which the observation pose (R_in, t_in) is given. A real robot
 that knows nothing but the cloud passes R_in = I, t_in = 0, and the object frame is then the
@@ -11,7 +13,7 @@ world frame at the moment of observation; in simulation it is the mesh's frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -25,29 +27,41 @@ class PlacementType:
     rotation: np.ndarray      # object → world, resting on z = 0
     height: float             # z of the object origin when resting
     score: float
+    symmetric: tuple = ()     # object-frame gravity directions of its symmetric copies
 
     @property
     def down(self) -> np.ndarray:
         return gravity_direction(self.rotation)
 
+    def angle_to(self, down: np.ndarray) -> float:
+        """Angle (radians) from an object-frame gravity direction to this type: to the
+        nearest of its directions."""
+        return min(float(angle_between(down, d)) for d in (self.down, *self.symmetric))
+
     def to_dict(self) -> dict:
         return {"id": self.id, "score": round(self.score, 6),
                 "down": np.round(self.down, 6).tolist(),
+                "symmetric": [np.round(d, 6).tolist() for d in self.symmetric],
                 "rotation": np.round(self.rotation, 8).tolist(), "height": round(self.height, 6)}
 
 
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
                     ) -> list[PlacementType]:
-    """The best-scored placement of every predicted type (the paper's choice, Sec. V-B)."""
+    """The best-scored placement of every predicted type (the paper's choice, Sec. V-B),
+    with the directions of the type's other clusters as its symmetric copies."""
     best: dict[int, PlacementType] = {}
+    copies: dict[int, dict[int, np.ndarray]] = {}
     for placement in prediction.placements:      # sorted by decreasing score
-        if placement.type in best:
-            continue
         rotation, position = placed_object_pose(placement, prediction.centroid,
                                                 rotation_in, position_in)
-        best[placement.type] = PlacementType(placement.type, rotation, float(position[2]),
-                                             float(placement.score))
-    return [best[key] for key in sorted(best)]
+        if placement.type not in best:
+            best[placement.type] = PlacementType(placement.type, rotation,
+                                                 float(position[2]), float(placement.score))
+            copies[placement.type] = {placement.cluster: best[placement.type].down}
+        else:
+            copies[placement.type].setdefault(placement.cluster, gravity_direction(rotation))
+    return [replace(best[key], symmetric=tuple(list(copies[key].values())[1:]))
+            for key in sorted(best)]
 
 
 def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float = 8.0,
@@ -78,10 +92,10 @@ def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float
     for placement_type in sorted(types, key=lambda t: -t.score):
         rotation = turn_onto_face(placement_type.rotation, faces, max_deg)
         down = gravity_direction(rotation)
-        if any(angle_between(down, kept.down) <= np.deg2rad(merge_deg) for kept in snapped):
+        if any(kept.angle_to(down) <= np.deg2rad(merge_deg) for kept in snapped):
             continue
         height = -float(np.min(np.asarray(points) @ rotation.T, axis=0)[2])
-        turned = PlacementType(placement_type.id, rotation, height, placement_type.score)
+        turned = replace(placement_type, rotation=rotation, height=height)
         if drop_unsupported and support_of(points, com, rotation).margin <= 0.0:
             unsupported.append(turned)
             continue
@@ -142,12 +156,12 @@ def closest_type(types: list[PlacementType], rotation: np.ndarray) -> tuple[int,
     """(type id, angle in radians) of the type whose gravity direction is nearest to that of
     an object rotation."""
     down = gravity_direction(rotation)
-    angles = [float(angle_between(down, t.down)) for t in types]
+    angles = [t.angle_to(down) for t in types]
     best = int(np.argmin(angles))
     return types[best].id, angles[best]
 
 
 def flip_type(types: list[PlacementType], rotation: np.ndarray) -> PlacementType:
-    """The type whose gravity direction is farthest from that of ``rotation``."""
+    """The type whose gravity directions are farthest from that of ``rotation``."""
     down = gravity_direction(rotation)
-    return max(types, key=lambda t: float(angle_between(down, t.down)))
+    return max(types, key=lambda t: t.angle_to(down))

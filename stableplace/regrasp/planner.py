@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import networkx as nx
 import numpy as np
 
-from stableplace.geometry.rotations import angle_between, gravity_direction
+from stableplace.geometry.rotations import gravity_direction
 from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
 from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
@@ -149,7 +149,7 @@ class RegraspPlanner:
         return closest_type(list(self.types.values()), rotation)
 
     def in_type(self, rotation: np.ndarray, type_id: int) -> bool:
-        angle = angle_between(gravity_direction(rotation), self.types[type_id].down)
+        angle = self.types[type_id].angle_to(gravity_direction(rotation))
         return bool(angle <= np.deg2rad(self.config.type_tolerance_deg))
 
     def type_graph(self, initial_mask: np.ndarray) -> nx.Graph:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stableplace.errors import StableplaceError
-from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction
+from stableplace.geometry.rotations import geodesic_distance, gravity_direction
 from stableplace.regrasp.execute import ExecutionConfig, Executor
 from stableplace.regrasp.graph import PlanningError
 from stableplace.regrasp.placements import (PlacementType, flip_type, oracle_types,
@@ -81,7 +81,7 @@ def with_observed_type(types: list[PlacementType], rotation: np.ndarray, positio
     placement (score 1) whatever the predictor kept, and placing it back in that type at
     another yaw can be what opens the way (the arm reaches other grasps there)."""
     down = gravity_direction(rotation)
-    if any(angle_between(down, t.down) <= np.deg2rad(tolerance_deg) for t in types):
+    if any(t.angle_to(down) <= np.deg2rad(tolerance_deg) for t in types):
         return types
     observed = PlacementType(max(t.id for t in types) + 1, np.asarray(rotation, float),
                              float(position[2]), 1.0)
@@ -103,7 +103,7 @@ def resolve_goal(goal: str | int, types: list[PlacementType], rotation) -> int:
 
 def _pose_dict(rotation, position, planner: RegraspPlanner, goal: int) -> dict:
     type_id, angle = planner.type_of(rotation)
-    to_goal = angle_between(gravity_direction(rotation), planner.types[goal].down)
+    to_goal = planner.types[goal].angle_to(gravity_direction(rotation))
     return {"rotation": np.round(rotation, 8).tolist(), "position": np.round(position, 8).tolist(),
             "type": type_id, "angle_to_type_deg": round(float(np.rad2deg(angle)), 3),
             "angle_to_goal_deg": round(float(np.rad2deg(to_goal)), 3)}
@@ -225,7 +225,7 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         success = planner.in_type(rotation, goal)
         tipped = sum(bool(e["outcome"]["tipped"]) for e in executed)
         if not success and not reason:
-            off = np.rad2deg(angle_between(gravity_direction(rotation), planner.types[goal].down))
+            off = np.rad2deg(planner.types[goal].angle_to(gravity_direction(rotation)))
             reason = f"object ended {off:.0f}° from the goal type after {len(executed)} steps"
         if not success and tipped:
             reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
