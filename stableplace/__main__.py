@@ -1,3 +1,5 @@
 from stableplace.cli import main
 
-main()
+# Guarded: worker processes started by "spawn" import this module again.
+if __name__ == "__main__":
+    main()

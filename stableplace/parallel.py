@@ -23,6 +23,7 @@ Executors:
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -83,8 +84,11 @@ def run_tasks(function: Callable, tasks: Iterable[tuple], executor: Executor,
         for task in tasks:
             yield function(*task)
     else:
-        with ProcessPoolExecutor(executor.workers, initializer=initializer,
-                                 initargs=initargs) as pool:
+        # Fresh interpreters, not forks: a fork of a process that already simulated or
+        # ran torch (threads, PyBullet state) can hang, as a serial build followed by a
+        # pooled one in one benchmark did.
+        with ProcessPoolExecutor(executor.workers, mp_context=multiprocessing.get_context(
+                "spawn"), initializer=initializer, initargs=initargs) as pool:
             running: set = set()
             try:
                 while True:
