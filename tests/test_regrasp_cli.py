@@ -80,3 +80,25 @@ def test_evaluate_regrasp_argument_errors(args, message):
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and message in lines[0]
+
+
+def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tmp_path):
+    out = tmp_path / "results.json"
+    settings = {"objects": "t_nut:0,key:1", "per_category": 2, "tasks": 1, "noises": 64,
+                "seed": 0}
+    # A run killed after both objects: their records are kept as they are, not recomputed
+    # (a recomputation would take minutes and replace the marker reasons).
+    finished = [{"object": name, "category": name.split("-")[0], "task": 0, "success": True,
+                 "steps": 2, "time": 1.0, "reason": f"marker {name}",
+                 "unconstrained_draws": 0}
+                for name in ("t_nut-test-0000", "key-test-0001")]
+    out.write_text(json.dumps({"settings": settings, "records": finished}))
+    result = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64, "-o", out,
+                 "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert [r["reason"] for r in data["records"]] == ["marker t_nut-test-0000",
+                                                      "marker key-test-0001"]
+    assert data["summary"]["successes"] == 2
+    other = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 128, "-o", out)
+    assert other.returncode == 2 and "other settings" in other.stderr

@@ -81,21 +81,60 @@ def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
         return report.write(path)
 
 
+def _one_thread() -> None:
+    import torch
+    torch.set_num_threads(1)
+
+
+def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
+    from stableplace.regrasp.experiment import run_object
+    return run_object(obj, np.random.default_rng(seed), config)
+
+
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
-                     out: Path | None = None) -> dict:
+                     out: Path | None = None, executor=None) -> dict:
+    """The flip experiment on every object, one worker task per object.
+
+    Each object's tasks are drawn with the seed (``seed``, its index in the list), so the
+    result does not depend on the executor. With ``out``, the file is rewritten after
+    every finished object and a rerun with the same settings skips the finished ones.
+    """
+    import json
+
     from stableplace.dataset.storage import write_json_atomic
-    from stableplace.regrasp.experiment import (ExperimentConfig, run_object, summarize,
-                                                test_objects)
+    from stableplace.parallel import Executor, run_tasks
+    from stableplace.regrasp.experiment import ExperimentConfig, summarize, test_objects
     from stableplace.regrasp.task import RegraspConfig
     if tasks < 1 or per_category < 1:
         raise StableplaceError("--tasks and --per-category must be at least 1")
+    executor = executor or Executor()
     config = ExperimentConfig(tasks=tasks, regrasp=RegraspConfig(noises=noises))
-    records = []
-    for index, obj in enumerate(test_objects(objects, per_category)):
-        records += run_object(obj, np.random.default_rng([seed, index]), config)
+    settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
+                "noises": noises, "seed": seed}
+    parts = test_objects(objects, per_category)
+    finished: dict[str, list[dict]] = {}
+    if out is not None and Path(out).is_file():
+        try:
+            previous = json.loads(Path(out).read_text())
+        except ValueError:
+            raise StableplaceError(f"{out}: not a results file of evaluate-regrasp "
+                                   "(unreadable JSON)") from None
+        if previous.get("settings") != settings:
+            raise StableplaceError(f"{out} holds a run with other settings; use another -o "
+                                   "or delete it")
+        for record in previous["records"]:
+            finished.setdefault(record["object"], []).append(record)
+
+    def save() -> dict:
+        records = [r for obj in parts for r in finished.get(obj.name, [])]
+        data = {"settings": settings, "records": records, "summary": summarize(records)}
         if out is not None:
-            write_json_atomic(out, {"records": records, "summary": summarize(records)})
-    data = {"records": records, "summary": summarize(records)}
-    if out is not None:
-        write_json_atomic(out, data)
-    return data
+            write_json_atomic(out, data)
+        return data
+
+    todo = [(obj, [seed, index], config) for index, obj in enumerate(parts)
+            if obj.name not in finished]
+    for records in run_tasks(_regrasp_tasks, todo, executor, initializer=_one_thread):
+        finished[records[0]["object"]] = records
+        save()
+    return save()
