@@ -9,6 +9,8 @@ DEMO_OUT ?= out/demo
 TRAIN_DATA ?= data/train
 WEIGHTS ?= stableplace/data/weights
 TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 100 --batch-size 16 --seed 0 --threads 1 --quiet
+# The generator's intermediate fine-tune (not bundled).
+RUNS ?= out/runs
 
 .PHONY: demo test venv browser bench clean train-data weights
 
@@ -45,9 +47,12 @@ train-data: $(STAMP)
 # Each network trains on one thread; the six runs go two or three at a time on 2 cores.
 weights: $(STAMP)
 	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_interim $(TRAIN_ARGS)
-	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator \
+	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(RUNS)/generator_ft1 \
 		--init-from $(WEIGHTS)/generator_interim --epochs 16 --steps-per-epoch 100 \
 		--batch-size 16 --seed 1 --threads 1 --quiet
+	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator \
+		--init-from $(RUNS)/generator_ft1 --epochs 40 --steps-per-epoch 100 \
+		--batch-size 16 --seed 3 --learning-rate 0.0005 --threads 1 --quiet
 	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner $(TRAIN_ARGS)
 	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator $(TRAIN_ARGS)
 	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)
