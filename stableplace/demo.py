@@ -38,7 +38,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     from stableplace.observation import initial_placement
     from stableplace.predict import Pipeline, PredictConfig, verify
     from stableplace.regrasp.placements import predicted_types
-    from stableplace.regrasp.task import run_regrasp
+    from stableplace.regrasp.task import REGRASP_DUPLICATE_DEG, run_regrasp
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
     out = Path(out)
@@ -53,7 +53,9 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
 
     start = time.perf_counter()
     obj = _load(object_, seed)
-    pipeline = Pipeline(config=PredictConfig(noises=noises, seed=seed))
+    # The regrasp setting of the de-duplication (see REGRASP_DUPLICATE_DEG).
+    pipeline = Pipeline(config=PredictConfig(noises=noises, seed=seed,
+                                             duplicate_deg=REGRASP_DUPLICATE_DEG))
     rng = np.random.default_rng(seed)
     tries = []
     for attempt in range(MAX_TRIES):

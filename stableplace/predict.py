@@ -35,8 +35,12 @@ SCORE_THRESHOLD = 0.92
 class PredictConfig:
     noises: int = 1024                 # G's outputs per cloud (paper: 1024)
     points: int = 1024                 # points fed to the networks
-    duplicate_deg: float = 3.0         # G outputs whose gravity directions are closer than
-    max_orientations: int = 64         # this are refined once; at most this many go to R, D
+    # G outputs whose gravity directions are closer than duplicate_deg are refined once; at
+    # most max_orientations go to R and D. 10° rather than 3°: on the 22 validation parts
+    # of the training split, diversity 64.4 → 75.6 %, accuracy 90.3 → 87.6 % (G puts most
+    # outputs on the observed type; finer de-duplication fills the 64 with them).
+    duplicate_deg: float = 10.0
+    max_orientations: int = 64
     score_threshold: float = SCORE_THRESHOLD
     batch_size: int = 64               # orientations per R / D batch
     bandwidth: float = DEFAULT_BANDWIDTH

@@ -24,6 +24,10 @@ from stableplace.regrasp.scene import Scene
 from stableplace.sim.rest import RestConfig, settle
 
 PLAN_FORMAT = "stableplace-regrasp-plan/1"
+#: De-duplication angle of G's outputs for regrasping (``predict`` uses 10°): the narrow
+#: intermediate placements a flip goes through are rare outputs of G next to common ones,
+#: and with 10° the demo's T-nut was planned through a placement that tipped over.
+REGRASP_DUPLICATE_DEG = 3.0
 
 
 @dataclass(frozen=True)
@@ -44,8 +48,9 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
                     snap_deg: float = 8.0) -> list[PlacementType]:
     """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
 
-    Predicted types for regrasping differ from ``stableplace predict``'s in two documented
-    ways (docs/regrasp.md), both on the regrasp side only: up to ``max_orientations``
+    Predicted types for regrasping differ from ``stableplace predict``'s in three documented
+    ways (docs/regrasp.md), all on the regrasp side only: G's outputs de-duplicated at
+    :data:`REGRASP_DUPLICATE_DEG`, up to ``max_orientations``
     distinct orientations go to R and D (the pipeline's default is 64, a CPU budget: the
     narrow intermediate placements a flip needs, like a T-nut on its long side, are rare
     outputs of G and fall out of the first 64), and each type is turned onto the nearest
@@ -63,7 +68,8 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
         raise StableplaceError(f"unknown placement source {source!r}; use predicted or oracle")
     from stableplace.predict import Pipeline, PredictConfig
     pipeline = pipeline or Pipeline(config=PredictConfig(
-        noises=noises, seed=seed, max_orientations=max_orientations))
+        noises=noises, seed=seed, max_orientations=max_orientations,
+        duplicate_deg=REGRASP_DUPLICATE_DEG))
     prediction = pipeline.predict(cloud)
     types = predicted_types(prediction, rotation_in, position_in)
     if not types:
