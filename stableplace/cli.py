@@ -58,6 +58,23 @@ def objects_make(category: str = typer.Argument(..., help="Catalog category, e.g
 
 
 # -- dataset ------------------------------------------------------------------------------
+# Options of every command whose per-object work runs on an executor (stableplace.parallel).
+# Functions, not shared objects: each command gets its own typer.Option.
+def _workers_option():
+    return typer.Option(1, help="Worker processes (with --executor ray: CPUs of the local "
+                                "Ray instance).")
+
+
+def _executor_option():
+    return typer.Option("process", help="process (a local pool) or ray (a Ray cluster; "
+                                        "pip install 'stableplace[ray]').")
+
+
+def _address_option():
+    return typer.Option(None, help="--executor ray: address of a running cluster ('auto' "
+                                   "or HOST:PORT); default: start a local instance.")
+
+
 def _split_list(text: Optional[str]) -> Optional[list[str]]:
     return [t.strip() for t in text.split(",") if t.strip()] if text else None
 
@@ -76,13 +93,9 @@ def dataset_build(
         observations: int = typer.Option(4, help="Observed clouds per object, in stable "
                                                  "initial placements cycling through types."),
         seed: int = typer.Option(0, help="Simulation seed."),
-        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
-                                            "of the local Ray instance)."),
-        executor: str = typer.Option("process", help="process (a local pool) or ray "
-                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
-        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
-                                              "running cluster ('auto' or HOST:PORT); "
-                                              "default: start a local instance."),
+        workers: int = _workers_option(),
+        executor: str = _executor_option(),
+        address: Optional[str] = _address_option(),
         overwrite: bool = typer.Option(False, help="Rebuild finished objects."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
@@ -109,13 +122,9 @@ def dataset_label_refined(
                                                           "(default: the bundled weights)."),
         per_object: int = typer.Option(32, help="Refined placements labelled per object."),
         seed: int = typer.Option(0, help="Seed."),
-        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
-                                            "of the local Ray instance)."),
-        executor: str = typer.Option("process", help="process (a local pool) or ray "
-                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
-        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
-                                              "running cluster ('auto' or HOST:PORT); "
-                                              "default: start a local instance."),
+        workers: int = _workers_option(),
+        executor: str = _executor_option(),
+        address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Label R's own outputs on training objects by simulation: D's hard negatives."""
     from stableplace.dataset.refined import label_dataset
@@ -253,13 +262,9 @@ def evaluate_command(
         weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
                                                           "(default: the bundled weights)."),
         seed: int = typer.Option(0, help="Seed of the initial placements and the noises."),
-        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
-                                            "of the local Ray instance)."),
-        executor: str = typer.Option("process", help="process (a local pool) or ray "
-                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
-        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
-                                              "running cluster ('auto' or HOST:PORT); "
-                                              "default: start a local instance."),
+        workers: int = _workers_option(),
+        executor: str = _executor_option(),
+        address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bars."),
         as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON.")):
     """The paper's evaluation: accuracy and diversity of every method on unseen objects."""
@@ -391,12 +396,9 @@ def evaluate_regrasp_command(
         seed: int = typer.Option(0, help="Seed of the tasks."),
         out: Optional[Path] = typer.Option(None, "-o", "--out", help="results.json "
                                            "(a rerun with the same settings resumes it)."),
-        workers: int = typer.Option(1, help="Worker processes (with --executor ray: CPUs "
-                                            "of the local Ray instance)."),
-        executor: str = typer.Option("process", help="process (a local pool) or ray "
-                                     "(a Ray cluster; pip install 'stableplace[ray]')."),
-        address: Optional[str] = typer.Option(None, help="--executor ray: address of a "
-                                              "running cluster ('auto' or HOST:PORT)."),
+        workers: int = _workers_option(),
+        executor: str = _executor_option(),
+        address: Optional[str] = _address_option(),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Flip experiments: constrained tasks, predicted placements, executed in simulation."""
     from stableplace.regrasp.run import evaluate_regrasp

@@ -66,3 +66,18 @@ def weights_folder(tiny_dataset, tmp_path_factory):
                              validation_batches=1, sizes=SampleSizes(points=256))
         Trainer(config, tiny_dataset, root / stage).run()
     return root
+
+
+@pytest.fixture(scope="session")
+def mesh_folder(tmp_path_factory):
+    """A folder laid out as category/file with OBJ meshes in metres."""
+    root = tmp_path_factory.mktemp("meshes")
+    (root / "blocks").mkdir()
+    (root / "rods").mkdir()
+    trimesh.creation.box((0.02, 0.03, 0.05)).export(root / "blocks" / "brick.obj")
+    trimesh.creation.box((0.03, 0.03, 0.012)).export(root / "blocks" / "tile.obj")
+    trimesh.creation.cylinder(radius=0.006, height=0.05, sections=24).export(
+        root / "rods" / "rod.obj")
+    trimesh.creation.cylinder(radius=0.02, height=0.01, sections=6).export(
+        root / "rods" / "hexdisc.obj")
+    return root

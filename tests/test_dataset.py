@@ -10,7 +10,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import pytest
 import trimesh
 
 from stableplace.dataset.storage import object_files, read_object
@@ -23,21 +22,6 @@ def run_cli(*args, check=True):
     if check:
         assert result.returncode == 0, result.stderr
     return result
-
-
-@pytest.fixture(scope="module")
-def mesh_folder(tmp_path_factory):
-    """A folder laid out as category/file with OBJ meshes in metres."""
-    root = tmp_path_factory.mktemp("meshes")
-    (root / "blocks").mkdir()
-    (root / "rods").mkdir()
-    trimesh.creation.box((0.02, 0.03, 0.05)).export(root / "blocks" / "brick.obj")
-    trimesh.creation.box((0.03, 0.03, 0.012)).export(root / "blocks" / "tile.obj")
-    trimesh.creation.cylinder(radius=0.006, height=0.05, sections=24).export(
-        root / "rods" / "rod.obj")
-    trimesh.creation.cylinder(radius=0.02, height=0.01, sections=6).export(
-        root / "rods" / "hexdisc.obj")
-    return root
 
 
 def h5_contents(path: Path) -> dict:

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-import trimesh
 
 from stableplace.dataset.build import Recipe, build_dataset, object_specs
 from stableplace.dataset.storage import object_files, read_object
@@ -19,19 +18,6 @@ from stableplace.parallel import Executor, run_tasks
 
 ray = pytest.importorskip("ray")
 CLI = [sys.executable, "-m", "stableplace"]
-
-
-@pytest.fixture(scope="module")
-def meshes(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ray_meshes")
-    (root / "parts").mkdir()
-    trimesh.creation.box((0.02, 0.03, 0.05)).export(root / "parts" / "brick.obj")
-    trimesh.creation.box((0.03, 0.03, 0.012)).export(root / "parts" / "tile.obj")
-    trimesh.creation.cylinder(radius=0.006, height=0.05, sections=24).export(
-        root / "parts" / "rod.obj")
-    trimesh.creation.cylinder(radius=0.02, height=0.01, sections=6).export(
-        root / "parts" / "hexdisc.obj")
-    return root
 
 
 @pytest.fixture
@@ -65,9 +51,9 @@ def _fail_on_three(x):
     return x
 
 
-def test_process_pool_and_local_ray_write_identical_dataset_files(meshes, tmp_path,
+def test_process_pool_and_local_ray_write_identical_dataset_files(mesh_folder, tmp_path,
                                                                  local_ray):
-    specs = object_specs(load_objects([meshes / "parts"]))
+    specs = object_specs(load_objects([mesh_folder]))
     recipe = Recipe(drops=60, placements=8, observations=1, seed=5)
     build_dataset(tmp_path / "pool", specs, recipe, Executor("process", 2),
                   show_progress=False)
@@ -99,7 +85,7 @@ def test_process_pool_streams_results_and_raises_the_task_error():
         list(run_tasks(_fail_on_three, [(i,) for i in range(6)], executor))
 
 
-def test_executor_errors_are_one_line(monkeypatch, meshes, tmp_path):
+def test_executor_errors_are_one_line(monkeypatch, mesh_folder, tmp_path):
     with pytest.raises(StableplaceError, match="unknown executor"):
         Executor("dask")
     with pytest.raises(StableplaceError, match="--address is for --executor ray"):
@@ -107,7 +93,7 @@ def test_executor_errors_are_one_line(monkeypatch, meshes, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)     # as if Ray were not installed
     with pytest.raises(StableplaceError, match=r"pip install 'stableplace\[ray\]'"):
         Executor("ray")
-    result = subprocess.run([*CLI, "dataset", "build", "--meshes", str(meshes), "--drops",
+    result = subprocess.run([*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops",
                              "10", "--executor", "spark", "-o", str(tmp_path / "x")],
                             capture_output=True, text=True)
     assert result.returncode == 2
@@ -116,9 +102,9 @@ def test_executor_errors_are_one_line(monkeypatch, meshes, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def test_killed_ray_build_loses_no_finished_object(meshes, tmp_path):
+def test_killed_ray_build_loses_no_finished_object(mesh_folder, tmp_path):
     out = tmp_path / "ds"
-    args = [*CLI, "dataset", "build", "--meshes", str(meshes), "--drops", "300",
+    args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "300",
             "--placements", "10", "--observations", "1", "-o", str(out), "--quiet",
             "--executor", "ray", "--workers", "2"]
     # Its own session: the kill takes the driver and the Ray processes it started, as a
