@@ -1,18 +1,17 @@
 """Dataset building end to end through the CLI: meshes, info, resume, determinism."""
 
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import trimesh
 
-from stableplace.dataset.storage import object_files, read_object
+from kill_resume import kill_midway_and_rerun
+
+from stableplace.dataset.storage import object_files
 
 CLI = [sys.executable, "-m", "stableplace"]
 
@@ -78,24 +77,7 @@ def test_killed_build_loses_no_finished_object(mesh_folder, tmp_path):
     out = tmp_path / "ds"
     args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "150",
             "--placements", "10", "-o", str(out), "--quiet"]
-    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / "objects").glob("*.h5"))) < 1:
-        time.sleep(0.05)
-    os.kill(process.pid, signal.SIGKILL)
-    process.wait()
-    finished = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
-    assert 1 <= len(finished) < 4
-    for path in (out / "objects").glob("*.h5"):
-        read_object(path)  # every final-named file is complete
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert len(manifest["objects"]) <= len(finished)
-    run_cli(*args[3:])
-    after = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
-    assert len(after) == 4
-    assert all(after[name] == mtime for name, mtime in finished.items())
-    assert not list((out / "objects").glob(".*.tmp"))
-    assert len(json.loads((out / "manifest.json").read_text())["objects"]) == 4
+    kill_midway_and_rerun(args, out, objects=4, timeout=120)
 
 
 def test_rebuild_with_another_recipe_is_refused(mesh_folder, tmp_path):

@@ -2,16 +2,15 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import pytest
 
+from kill_resume import kill_midway_and_rerun
+
 from stableplace.dataset.build import Recipe, build_dataset, object_specs
-from stableplace.dataset.storage import object_files, read_object
+from stableplace.dataset.storage import object_files
 from stableplace.errors import StableplaceError
 from stableplace.objects.meshio import load_objects
 from stableplace.parallel import Executor, run_tasks
@@ -107,28 +106,9 @@ def test_killed_ray_build_loses_no_finished_object(mesh_folder, tmp_path):
     args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "300",
             "--placements", "10", "--observations", "1", "-o", str(out), "--quiet",
             "--executor", "ray", "--workers", "2"]
-    # Its own session: the kill takes the driver and the Ray processes it started, as a
-    # Ctrl-C or a job scheduler would.
-    process = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               start_new_session=True)
-    deadline = time.time() + 180
-    while time.time() < deadline and not list((out / "objects").glob("*.h5")):
-        time.sleep(0.05)
-    os.killpg(process.pid, signal.SIGKILL)
-    process.wait()
-    finished = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
-    assert 1 <= len(finished) < 4
-    for path in (out / "objects").glob("*.h5"):
-        read_object(path)  # every final-named file is complete
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert {o["file"] for o in manifest["objects"]} <= set(finished)
-    rerun = subprocess.run(args, capture_output=True, text=True)
-    assert rerun.returncode == 0, rerun.stderr
-    after = {p.name: p.stat().st_mtime_ns for p in (out / "objects").glob("*.h5")}
-    assert len(after) == 4
-    assert all(after[name] == mtime for name, mtime in finished.items())
-    assert len(json.loads((out / "manifest.json").read_text())["objects"]) == 4
-    assert not list(Path(out / "objects").glob(".*.tmp"))
+    # The whole process group: the driver and the Ray processes it started, as a Ctrl-C
+    # or a job scheduler would.
+    kill_midway_and_rerun(args, out, objects=4, timeout=180, kill_group=True)
 
 
 def test_evaluate_on_ray_gives_the_results_of_one_process(tiny_dataset, weights_folder,
