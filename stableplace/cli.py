@@ -213,6 +213,8 @@ def predict_command(
     data = {"input": str(source), "centroid": prediction.centroid.round(8).tolist(),
             "placements": [p.to_dict() for p in prediction.placements],
             "types": prediction.types(),
+            # Types at the same angle to this axis are one type (docs/prediction.md).
+            "revolution_axis": None if prediction.axis is None else prediction.axis.to_dict(),
             "timings": {k: round(v, 4) for k, v in prediction.timings.items()}}
     stable = None
     if verify and obj is not None:

@@ -24,6 +24,7 @@ from stableplace.dataset.types import (DEFAULT_BANDWIDTH, ShapeComparer, cluster
                                        merge_symmetric)
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
+from stableplace.geometry.revolution import RevolutionAxis, revolution_axis
 from stableplace.models.losses import refined_plane_vector
 from stableplace.weights import LearnedStages, load_pipeline
 
@@ -46,6 +47,9 @@ class PredictConfig:
     bandwidth: float = DEFAULT_BANDWIDTH
     plane_side: int = 16
     max_correction_deg: float = 30.0   # R may tilt G's output by at most this (else kept as is)
+    # A cloud that is a body of revolution (geometry.revolution): clusters whose gravity
+    # directions make angles with its axis this close are one type (0: off).
+    revolution_merge_deg: float = 10.0
     seed: int = 0
 
 
@@ -76,6 +80,8 @@ class Prediction:
     centroid: np.ndarray
     timings: dict[str, float]
     input_points: np.ndarray | None = field(default=None, repr=False)  # the world-frame cloud
+    #: The cloud's axis of revolution (input frame) when it is a body of revolution.
+    axis: RevolutionAxis | None = None
 
     def types(self) -> list[dict]:
         """Per type: id, count, best score, gravity direction (input frame) of its best
@@ -287,28 +293,60 @@ class Pipeline:
                       key=lambda p: -p.score)
         rejected = sorted((p for p in placements if p.score <= self.config.score_threshold),
                           key=lambda p: -p.score)
-        self._assign_types(kept, centroid, points)
-        return Prediction(kept, rejected, centroid, {})
+        axis = self._assign_types(kept, centroid, points)
+        return Prediction(kept, rejected, centroid, {}, axis=axis)
 
     def _assign_types(self, placements: list[Placement], centroid: np.ndarray,
-                      points: np.ndarray | None) -> None:
+                      points: np.ndarray | None) -> RevolutionAxis | None:
         """Types as the ground truth defines them (``dataset.types``): MeanShift over the
         gravity directions, then clusters whose placed clouds coincide up to a yaw are one
-        type (a pin's rolls, a square nut's four sides)."""
+        type (a square nut's four sides). The partial cloud hides half of a part lying
+        on the table, so the rolls of a pin do not coincide as clouds: when the cloud is a
+        body of revolution, clusters at the same angle to its axis are one type too.
+        Returns that axis (None when there is none or no cloud)."""
         if not placements:
-            return
+            return None
         labels = cluster_directions(np.stack([p.down for p in placements]),
                                     self.config.bandwidth)
         # Clusters and types are numbered by their best score, like the placements.
         clusters = {label: rank for rank, label in enumerate(dict.fromkeys(labels))}
         groups = list(range(len(clusters)))
+        axis = None
         if points is not None and len(clusters) > 1:
             best = {}
             for placement, label in zip(placements, labels):
                 best.setdefault(clusters[label], placement)
-            comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid,
-                                              np.random.default_rng(self.config.seed))
+            rng = np.random.default_rng(self.config.seed)
+            comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid, rng)
             groups = merge_symmetric(comparer, [best[c].rotation for c in range(len(best))])
+            if self.config.revolution_merge_deg > 0:
+                axis = revolution_axis(points, rng)
+            if axis is not None:
+                groups = merge_by_axis_angle(groups, [best[c].down for c in range(len(best))],
+                                             axis, np.deg2rad(self.config.revolution_merge_deg))
         for placement, label in zip(placements, labels):
             placement.cluster = clusters[label]
             placement.type = groups[clusters[label]]
+        return axis
+
+
+def merge_by_axis_angle(groups: list[int], downs: list[np.ndarray], axis: RevolutionAxis,
+                        tolerance: float) -> list[int]:
+    """Join the groups of items whose directions make angles with the axis within
+    ``tolerance`` (radians) of each other; groups renumbered in order of first item."""
+    parent = {g: g for g in groups}
+
+    def root(g: int) -> int:
+        while parent[g] != g:
+            g = parent[g]
+        return g
+
+    angles = [axis.angle_to(d) for d in downs]
+    for i in range(len(downs)):
+        for j in range(i):
+            if abs(angles[i] - angles[j]) <= tolerance and root(groups[i]) != root(groups[j]):
+                a, b = sorted((root(groups[i]), root(groups[j])))
+                parent[b] = a
+    roots = [root(g) for g in groups]
+    order = {r: k for k, r in enumerate(dict.fromkeys(roots))}
+    return [order[r] for r in roots]

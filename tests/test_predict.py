@@ -196,3 +196,33 @@ def test_predicted_types_merge_symmetric_clusters_into_one_type(untrained):
     alone = pipeline.select([Placement(r, np.zeros(3), s, -1, r)
                              for r, s in zip(rotations, scores)], centroid)
     assert len(alone.types()) == 5
+
+
+def test_a_half_seen_pins_rolls_are_one_type_by_its_axis(untrained):
+    """A pin lying on the table shows its top half only: its clouds rolled by 130° do not
+    coincide, but the cloud is a body of revolution, and both rolls lie at 90° to its
+    axis. Standing on an end is another type; a box gets no axis."""
+    import trimesh
+
+    from stableplace.predict import Placement
+    pin = trimesh.creation.cylinder(radius=0.004, height=0.03, sections=64)
+    points, faces = trimesh.sample.sample_surface(pin, 4000, seed=3)
+    lying = _lying(0)
+    seen = (pin.face_normals[faces] @ lying.T)[:, 2] > -0.2
+    cloud = points[seen] @ lying.T + [0.1, 0.0, 0.004]
+    centroid = cloud.mean(axis=0)
+    # Placements turn the observed (lying) cloud: a roll about world x keeps it lying.
+    rotations = [np.eye(3), _lying(130) @ lying.T, _lying(0).T]
+    placements = [Placement(r, np.zeros(3), s, -1, r) for r, s in
+                  zip(rotations, [0.99, 0.98, 0.97])]
+    prediction = Pipeline(untrained).select(placements, centroid, cloud)
+    assert prediction.axis is not None
+    assert [p.type for p in prediction.placements] == [0, 0, 1]
+    off = Pipeline(untrained, PredictConfig(revolution_merge_deg=0.0)).select(
+        [Placement(r, np.zeros(3), s, -1, r) for r, s in zip(rotations, [0.99, 0.98, 0.97])],
+        centroid, cloud)
+    assert off.axis is None and [p.type for p in off.placements] == [0, 1, 2]
+    box = trimesh.creation.box((0.02, 0.03, 0.05)).sample(3000, seed=2)
+    assert Pipeline(untrained).select(
+        [Placement(r, np.zeros(3), s, -1, r) for r, s in zip(rotations, [0.99, 0.98, 0.97])],
+        box.mean(axis=0), box).axis is None

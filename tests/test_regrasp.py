@@ -130,6 +130,25 @@ def test_a_type_with_symmetric_copies_is_near_each_and_never_the_flip_of_one():
     assert lying.to_dict()["symmetric"] == [np.round(gravity_direction(rolled), 6).tolist()]
 
 
+
+def test_a_body_of_revolution_type_holds_every_roll_about_its_axis():
+    """A pin lying with its axis along object x: any roll of it is the type, whatever
+    rolls were predicted; standing on an end is 90° away, so the flip of a lying pin is
+    the standing type, never another roll."""
+    axis = np.array([1.0, 0.0, 0.0])
+    lying = PlacementType(0, np.eye(3), 0.004, 0.99, axis=axis)
+    standing = PlacementType(1, rotation_about_axis([0.0, 1.0, 0.0], np.pi / 2), 0.015, 0.9,
+                             axis=axis)
+    for roll in (0.3, 2.0, np.pi):
+        rolled = rotation_about_axis(axis, roll)
+        assert lying.angle_to(gravity_direction(rolled)) < 1e-9
+        assert flip_type([lying, standing], rolled).id == 1
+    assert abs(lying.angle_to(gravity_direction(standing.rotation)) - np.pi / 2) < 1e-9
+    # Without the axis a roll by 2 rad is 2 rad away.
+    plain = PlacementType(0, np.eye(3), 0.004, 0.99)
+    assert abs(plain.angle_to(gravity_direction(rotation_about_axis(axis, 2.0))) - 2.0) < 1e-9
+    assert lying.to_dict()["axis"] == [1.0, 0.0, 0.0]
+
 @pytest.mark.slow
 def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
     """Execution: the arm really picks, carries and places; the object ends flipped."""

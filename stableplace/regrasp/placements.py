@@ -4,7 +4,10 @@ A :class:`PlacementType` is one pose (R, t) of the object resting on the table; 
 about world z and every xy shift of it is the same type (DESIGN §1). Its object-frame
 gravity direction ``down`` = Rᵀ·(0, 0, −1) names it; a predicted type whose clusters the
 cloud shows to be one shape turned (a pin's rolls) also lists the others' directions
-(``symmetric``): the part rests alike in any of them.
+(``symmetric``): the part rests alike in any of them. When the cloud is a body of
+revolution its axis (object frame) comes along (``axis``): then every direction at the
+same angle to it is the type as well, the rolls of a pin the predictor never proposed
+included.
 
 Object frame: the frame in which the observation pose (R_in, t_in) is given. A real robot
 that knows nothing but the cloud passes R_in = I, t_in = 0, and the object frame is then the
@@ -28,6 +31,7 @@ class PlacementType:
     height: float             # z of the object origin when resting
     score: float
     symmetric: tuple = ()     # object-frame gravity directions of its symmetric copies
+    axis: np.ndarray | None = None   # object-frame axis of revolution of the part, if any
 
     @property
     def down(self) -> np.ndarray:
@@ -35,20 +39,30 @@ class PlacementType:
 
     def angle_to(self, down: np.ndarray) -> float:
         """Angle (radians) from an object-frame gravity direction to this type: to the
-        nearest of its directions."""
-        return min(float(angle_between(down, d)) for d in (self.down, *self.symmetric))
+        nearest of its directions, or, for a body of revolution, to the nearest direction
+        the part turned about its axis gives (the difference of the angles to the axis)."""
+        nearest = min(float(angle_between(down, d)) for d in (self.down, *self.symmetric))
+        if self.axis is None:
+            return nearest
+        about_axis = abs(float(angle_between(down, self.axis))
+                         - float(angle_between(self.down, self.axis)))
+        return min(nearest, about_axis)
 
     def to_dict(self) -> dict:
         return {"id": self.id, "score": round(self.score, 6),
                 "down": np.round(self.down, 6).tolist(),
                 "symmetric": [np.round(d, 6).tolist() for d in self.symmetric],
+                "axis": None if self.axis is None else np.round(self.axis, 6).tolist(),
                 "rotation": np.round(self.rotation, 8).tolist(), "height": round(self.height, 6)}
 
 
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
                     ) -> list[PlacementType]:
     """The best-scored placement of every predicted type (the paper's choice, Sec. V-B),
-    with the directions of the type's other clusters as its symmetric copies."""
+    with the directions of the type's other clusters as its symmetric copies and the
+    cloud's axis of revolution, if any, turned into the object frame."""
+    axis = None if prediction.axis is None else \
+        np.asarray(rotation_in, float).T @ prediction.axis.direction
     best: dict[int, PlacementType] = {}
     copies: dict[int, dict[int, np.ndarray]] = {}
     for placement in prediction.placements:      # sorted by decreasing score
@@ -60,7 +74,7 @@ def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in
             copies[placement.type] = {placement.cluster: best[placement.type].down}
         else:
             copies[placement.type].setdefault(placement.cluster, gravity_direction(rotation))
-    return [replace(best[key], symmetric=tuple(list(copies[key].values())[1:]))
+    return [replace(best[key], symmetric=tuple(list(copies[key].values())[1:]), axis=axis)
             for key in sorted(best)]
 
 

@@ -90,7 +90,7 @@ def with_observed_type(types: list[PlacementType], rotation: np.ndarray, positio
     if any(t.angle_to(down) <= np.deg2rad(tolerance_deg) for t in types):
         return types
     observed = PlacementType(max(t.id for t in types) + 1, np.asarray(rotation, float),
-                             float(position[2]), 1.0)
+                             float(position[2]), 1.0, axis=types[0].axis)
     return [*types, observed]
 
 
