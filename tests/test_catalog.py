@@ -160,3 +160,14 @@ def test_describe_is_json_and_reports_splits():
 def test_part_name_matches_make_part():
     assert catalog.part_name("t_nut", "test", 3) == "t_nut-test-0003"
     assert catalog.make_part("t_nut", 3, "test").name == catalog.part_name("t_nut", "test", 3)
+
+
+def test_a_scaled_part_is_the_part_larger():
+    part = catalog.make_part("t_nut", 0, "test")
+    big = part.scaled(2.0)
+    assert big.name == "t_nut-test-0000-x2" and big.params["scale"] == 2.0
+    assert np.isclose(big.extent, 2 * part.extent)
+    assert np.isclose(big.volume, 8 * part.volume)
+    assert np.allclose(big.com, 2 * part.com)
+    with pytest.raises(StableplaceError, match="scale"):
+        part.scaled(0.0)

@@ -74,6 +74,7 @@ def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
 @pytest.mark.parametrize("args, message", [
     (("--tasks", "0"), "--tasks"),
     (("--objects", "no_such_part"), "no_such_part"),
+    (("--objects", "t_nut:0", "--scale", "-2"), "scale"),
 ])
 def test_evaluate_regrasp_argument_errors(args, message):
     result = run("evaluate-regrasp", *args)
@@ -85,7 +86,7 @@ def test_evaluate_regrasp_argument_errors(args, message):
 def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tmp_path):
     out = tmp_path / "results.json"
     settings = {"objects": "t_nut:0,key:1", "per_category": 2, "tasks": 1, "noises": 64,
-                "seed": 0}
+                "seed": 0, "scale": 1.0}
     # A run killed after both objects: their records are kept as they are, not recomputed
     # (a recomputation would take minutes and replace the marker reasons).
     finished = [{"object": name, "category": name.split("-")[0], "task": 0, "success": True,

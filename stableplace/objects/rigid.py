@@ -51,6 +51,18 @@ class RigidObject:
     density: float = DEFAULT_DENSITY
     mass_from_hull: bool = False
 
+    def scaled(self, factor: float) -> "RigidObject":
+        """The same part ``factor`` times larger (a 3D-printed model of it, say): the name
+        gets ``-x<factor>``, ``params`` the factor; the mass properties follow."""
+        if not np.isfinite(factor) or factor <= 0:
+            raise MeshError(f"scale must be a positive number, got {factor!r}")
+        mesh = self.mesh.copy()
+        mesh.apply_scale(factor)
+        return RigidObject(name=f"{self.name}-x{factor:g}", category=self.category, mesh=mesh,
+                           split=self.split, params={**self.params, "scale": factor},
+                           source=self.source, density=self.density,
+                           mass_from_hull=self.mass_from_hull)
+
     @cached_property
     def hull(self) -> trimesh.Trimesh:
         """Convex hull: an exact collision shape for contact with a plane."""

@@ -30,18 +30,19 @@ class ExperimentConfig:
     regrasp: RegraspConfig = field(default_factory=RegraspConfig)
 
 
-def test_objects(objects: str, per_category: int = 2) -> list:
+def test_objects(objects: str, per_category: int = 2, scale: float = 1.0) -> list:
     """``"test"``: ``per_category`` unseen parts of every test category; or a comma list
-    of ``category[:seed]``."""
+    of ``category[:seed]``; each ``scale`` times its catalog size."""
     if objects == "test":
-        return [make_part(c, s, "test") for c, _, s in catalog_entries("test", per_category)]
-    parts = []
-    for item in objects.split(","):
-        name, _, seed = item.strip().partition(":")
-        parts.append(make_part(name, int(seed or 0), "test"))
+        parts = [make_part(c, s, "test") for c, _, s in catalog_entries("test", per_category)]
+    else:
+        parts = []
+        for item in objects.split(","):
+            name, _, seed = item.strip().partition(":")
+            parts.append(make_part(name, int(seed or 0), "test"))
     if not parts:
         raise StableplaceError("no objects given")
-    return parts
+    return parts if scale == 1.0 else [part.scaled(scale) for part in parts]
 
 
 def draw_task(obj, rng: np.random.Generator, xy_range: float, observe_seed: int):

@@ -92,7 +92,7 @@ def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
 
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
-                     out: Path | None = None, executor=None) -> dict:
+                     out: Path | None = None, executor=None, scale: float = 1.0) -> dict:
     """The flip experiment on every object, one worker task per object.
 
     Each object's tasks are drawn with the seed (``seed``, its index in the list), so the
@@ -110,8 +110,8 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     executor = executor or Executor()
     config = ExperimentConfig(tasks=tasks, regrasp=RegraspConfig(noises=noises))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
-                "noises": noises, "seed": seed}
-    parts = test_objects(objects, per_category)
+                "noises": noises, "seed": seed, "scale": scale}
+    parts = test_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}
     if out is not None and Path(out).is_file():
         try:
