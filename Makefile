@@ -9,7 +9,7 @@ DEMO_OUT ?= out/demo
 TRAIN_DATA ?= data/train
 WEIGHTS ?= stableplace/data/weights
 TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 100 --batch-size 16 --seed 0 --threads 1 --quiet
-# The generator's intermediate fine-tune (not bundled).
+# Intermediate runs of the chain (not bundled): G's first fine-tune, the interim R and D.
 RUNS ?= out/runs
 
 .PHONY: demo test venv browser bench clean train-data weights
@@ -53,8 +53,22 @@ weights: $(STAMP)
 	$(BIN)/stableplace train generator --data $(TRAIN_DATA) -o $(WEIGHTS)/generator \
 		--init-from $(RUNS)/generator_ft1 --epochs 40 --steps-per-epoch 100 \
 		--batch-size 16 --seed 3 --learning-rate 0.0005 --threads 1 --quiet
-	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner $(TRAIN_ARGS)
-	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator $(TRAIN_ARGS)
+	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(RUNS)/refiner_interim $(TRAIN_ARGS)
+	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(RUNS)/discriminator_interim $(TRAIN_ARGS)
+	# Hard negatives for D: R's outputs labelled by the simulator, with the networks of
+	# that time (G after its first fine-tune, the interim R).
+	mkdir -p $(RUNS)/labeller
+	ln -sfn $(abspath $(RUNS))/generator_ft1 $(RUNS)/labeller/generator
+	ln -sfn $(abspath $(RUNS))/refiner_interim $(RUNS)/labeller/refiner
+	ln -sfn $(abspath $(RUNS))/discriminator_interim $(RUNS)/labeller/discriminator
+	$(BIN)/stableplace dataset label-refined $(TRAIN_DATA) --weights $(RUNS)/labeller \
+		--per-object 32 --seed 0 --workers 2 --quiet
+	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner \
+		--init-from $(RUNS)/refiner_interim --epochs 25 --steps-per-epoch 100 \
+		--batch-size 16 --seed 1 --threads 1 --quiet
+	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator \
+		--init-from $(RUNS)/discriminator_interim --epochs 45 --steps-per-epoch 100 \
+		--batch-size 16 --seed 1 --refined-share 0.15 --learning-rate 0.0005 --threads 1 --quiet
 	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)
 	$(BIN)/stableplace train generator --variant l2g --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_l2g $(TRAIN_ARGS)
 	$(BIN)/stableplace train discriminator --variant pn2 --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator_pn2 $(TRAIN_ARGS)
