@@ -311,42 +311,26 @@ class Pipeline:
         # Clusters and types are numbered by their best score, like the placements.
         clusters = {label: rank for rank, label in enumerate(dict.fromkeys(labels))}
         groups = list(range(len(clusters)))
-        axis = None
+        # The axis also matters with a single cluster: regrasping asks whether the part
+        # lies in that type at another roll.
+        axis = revolution_axis(points, np.random.default_rng(self.config.seed)) \
+            if points is not None and self.config.revolution_merge_deg > 0 else None
         if points is not None and len(clusters) > 1:
             best = {}
             for placement, label in zip(placements, labels):
                 best.setdefault(clusters[label], placement)
-            rng = np.random.default_rng(self.config.seed)
-            comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid, rng)
-            groups = merge_symmetric(comparer, [best[c].rotation for c in range(len(best))])
-            if self.config.revolution_merge_deg > 0:
-                axis = revolution_axis(points, rng)
-            if axis is not None:
-                groups = merge_by_axis_angle(groups, [best[c].down for c in range(len(best))],
-                                             axis, np.deg2rad(self.config.revolution_merge_deg))
+            comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid,
+                                              np.random.default_rng(self.config.seed))
+            angles = [axis.angle_to(best[c].down) for c in range(len(best))] if axis else []
+            tolerance = np.deg2rad(self.config.revolution_merge_deg)
+
+            def same_angle(i: int, j: int) -> bool:
+                return bool(angles) and abs(angles[i] - angles[j]) <= tolerance
+
+            groups = merge_symmetric(comparer, [best[c].rotation for c in range(len(best))],
+                                     also_same=same_angle)
         for placement, label in zip(placements, labels):
             placement.cluster = clusters[label]
             placement.type = groups[clusters[label]]
         return axis
 
-
-def merge_by_axis_angle(groups: list[int], downs: list[np.ndarray], axis: RevolutionAxis,
-                        tolerance: float) -> list[int]:
-    """Join the groups of items whose directions make angles with the axis within
-    ``tolerance`` (radians) of each other; groups renumbered in order of first item."""
-    parent = {g: g for g in groups}
-
-    def root(g: int) -> int:
-        while parent[g] != g:
-            g = parent[g]
-        return g
-
-    angles = [axis.angle_to(d) for d in downs]
-    for i in range(len(downs)):
-        for j in range(i):
-            if abs(angles[i] - angles[j]) <= tolerance and root(groups[i]) != root(groups[j]):
-                a, b = sorted((root(groups[i]), root(groups[j])))
-                parent[b] = a
-    roots = [root(g) for g in groups]
-    order = {r: k for k, r in enumerate(dict.fromkeys(roots))}
-    return [order[r] for r in roots]

@@ -147,8 +147,11 @@ def _best_yaw_distance(sparse_a, tree_a, sparse_b, tree_b, coarse_points: int = 
     return float(_yaw_distances(sparse_a, tree_a, sparse_b, tree_b, fine).min())
 
 
-def merge_symmetric(comparer: ShapeComparer, rotations: list[np.ndarray]) -> list[int]:
-    """Group representative rotations whose placed shapes coincide; returns a group per item."""
+def merge_symmetric(comparer: ShapeComparer, rotations: list[np.ndarray],
+                    also_same=None) -> list[int]:
+    """Group representative rotations whose placed shapes coincide; returns a group per
+    item, numbered in order of first item. ``also_same(i, j)``, if given, is another
+    (cheaper) reason for items i and j to be one group, asked first."""
     signatures = [comparer.signature(r) for r in rotations]
     parent = list(range(len(rotations)))
 
@@ -160,7 +163,8 @@ def merge_symmetric(comparer: ShapeComparer, rotations: list[np.ndarray]) -> lis
 
     for i in range(len(rotations)):
         for j in range(i):
-            if root(i) != root(j) and comparer.same(signatures[i], signatures[j]):
+            if root(i) != root(j) and ((also_same is not None and also_same(i, j))
+                                       or comparer.same(signatures[i], signatures[j])):
                 parent[root(i)] = root(j)
     roots = [root(i) for i in range(len(rotations))]
     order = {r: k for k, r in enumerate(dict.fromkeys(roots))}
