@@ -88,8 +88,7 @@ def axis_residuals(lines: np.ndarray, direction: np.ndarray, moment: np.ndarray)
 
 
 def revolution_axis(points: np.ndarray, rng: np.random.Generator, max_points: int = 2000,
-                    threshold: float = REVOLUTION_RESIDUAL, normals: np.ndarray | None = None
-                    ) -> RevolutionAxis | None:
+                    threshold: float = REVOLUTION_RESIDUAL) -> RevolutionAxis | None:
     """The cloud's axis of revolution, or None when it is not a body of revolution.
 
     Two fits: all normal lines, then the :data:`INLIER_SHARE` that fit best (normals at
@@ -102,15 +101,13 @@ def revolution_axis(points: np.ndarray, rng: np.random.Generator, max_points: in
     if len(points) < 32:
         return None
     if len(points) > max_points:
-        keep = rng.choice(len(points), max_points, replace=False)
-        points = points[keep]
-        normals = None if normals is None else np.asarray(normals, float)[keep]
+        points = points[rng.choice(len(points), max_points, replace=False)]
     centre = points.mean(axis=0)
     extent = float(np.max(np.ptp(points, axis=0)))
     if extent <= 0.0:
         return None
     local = (points - centre) / extent          # unit scale: a well-conditioned system
-    normals = estimate_normals(local) if normals is None else normals
+    normals = estimate_normals(local)
     lines = normal_lines(local, normals)
     direction, moment = fit_axis_to_lines(lines)
     residuals = axis_residuals(lines, direction, moment)
