@@ -321,11 +321,13 @@ class Pipeline:
                 best.setdefault(clusters[label], placement)
             comparer = ShapeComparer.of_cloud(np.asarray(points) - centroid,
                                               np.random.default_rng(self.config.seed))
-            angles = [axis.angle_to(best[c].down) for c in range(len(best))] if axis else []
-            tolerance = np.deg2rad(self.config.revolution_merge_deg)
+            same_angle = None
+            if axis is not None:
+                angles = [axis.angle_to(best[c].down) for c in range(len(best))]
+                tolerance = np.deg2rad(self.config.revolution_merge_deg)
 
-            def same_angle(i: int, j: int) -> bool:
-                return bool(angles) and abs(angles[i] - angles[j]) <= tolerance
+                def same_angle(i: int, j: int) -> bool:
+                    return abs(angles[i] - angles[j]) <= tolerance
 
             groups = merge_symmetric(comparer, [best[c].rotation for c in range(len(best))],
                                      also_same=same_angle)
