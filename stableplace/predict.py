@@ -50,6 +50,9 @@ class PredictConfig:
     # A cloud that is a body of revolution (geometry.revolution): clusters whose gravity
     # directions make angles with its axis this close are one type (0: off).
     revolution_merge_deg: float = 10.0
+    # D also scores G's own orientation (resting on its lowest point) and keeps it where it
+    # scores higher than R's refinement (:func:`prefer_higher_score`).
+    unrefined_when_preferred: bool = True
     seed: int = 0
 
 
@@ -194,6 +197,21 @@ def prune_orientations(rotations: torch.Tensor, min_deg: float, max_count: int) 
     return torch.tensor(keep, dtype=torch.long, device=down.device)
 
 
+def prefer_higher_score(refined: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+                        unrefined: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per orientation, the (rotation, translation, score) of whichever of R's refinement
+    and G's own orientation D scores higher.
+
+    R was trained on the training categories' parts; on a part unlike them (the held-out
+    categories) its correction can tilt a good orientation of G off its face. D judges the
+    placed cloud as it is, so it can tell which of the two rests.
+    """
+    better = unrefined[2] > refined[2]
+    return tuple(torch.where(better.view(-1, *([1] * (a.dim() - 1))), b, a)
+                 for a, b in zip(refined, unrefined))
+
+
 class Pipeline:
     """G → R → D → types for one point cloud at a time (batched inside)."""
 
@@ -226,12 +244,13 @@ class Pipeline:
                                             self.config.max_orientations)]
 
     @torch.no_grad()
-    def place(self, points: torch.Tensor, rotations: torch.Tensor
+    def place(self, points: torch.Tensor, rotations: torch.Tensor, refine: bool | None = None
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Refine and align (Eq. 4–6): (M, 3, 3) generated rotations → total rotations,
-        translations and placed clouds, all in normalised units."""
+        translations and placed clouds, all in normalised units (``refine`` defaults to
+        the pipeline's setting)."""
         turned = points[None] @ rotations.transpose(1, 2)                     # P_g
-        if self.refine:
+        if self.refine if refine is None else refine:
             plane = torch.cat([refined_plane_vector(chunk, self.stages.refiner(chunk))
                                for chunk in turned.split(self.config.batch_size)])
             plane = limit_correction(plane, turned, self.config.max_correction_deg)
@@ -264,6 +283,11 @@ class Pipeline:
         timings["refine"] = time.perf_counter() - start
         start = time.perf_counter()
         scores = self.score(placed)
+        if self.refine and self.config.unrefined_when_preferred:
+            plain_total, plain_translation, plain_placed = self.place(points, generated, False)
+            total, translation, scores = prefer_higher_score(
+                (total, translation, scores),
+                (plain_total, plain_translation, self.score(plain_placed)))
         timings["discriminate"] = time.perf_counter() - start
         start = time.perf_counter()
         placements = self.placements(generated, total, translation, scores, centroid, radius)

@@ -27,7 +27,7 @@ from stableplace.errors import StableplaceError
 from stableplace.evaluate import hull
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.predict import (Pipeline, Placement, PredictConfig, gravity_directions,
-                                 prune_orientations)
+                                 prefer_higher_score, prune_orientations)
 from stableplace.weights import LearnedStages, weight_folder
 
 METHODS = ("ours", "g_random", "g_cd", "g_l2g", "no_refine", "d_pn2", "d_random",
@@ -153,16 +153,29 @@ class MethodRunner:
         def down_in_object_frame(raw: torch.Tensor) -> np.ndarray:
             return gravity_directions(raw).cpu().numpy() @ rotation_in   # R_inᵀ u per row
 
+        scored: dict[tuple, torch.Tensor] = {}   # (generator, refine, D) → s_D, shared
+
+        def scores_of(generator: str | None, refine: bool, discriminator: str) -> torch.Tensor:
+            key = (generator, refine, discriminator)
+            if key not in scored:
+                *_, placed, pipeline = candidates(generator, refine)
+                scored[key] = pipeline.score(placed, self.models[discriminator])
+            return scored[key]
+
         for method in methods:
             generator = GENERATOR_OF[method]
-            raw, pruned, total, translation, placed, pipeline = candidates(
-                generator, method != "no_refine")
+            refine = method != "no_refine"
+            raw, pruned, total, translation, placed, pipeline = candidates(generator, refine)
             if method == "d_random":
                 scores = torch.ones(len(placed))
-            elif method == "d_pn2":
-                scores = pipeline.score(placed, self.models["discriminator_pn2"])
             else:
-                scores = pipeline.score(placed)
+                judge = "discriminator_pn2" if method == "d_pn2" else "discriminator"
+                scores = scores_of(generator, refine, judge)
+                if refine and self.config.unrefined_when_preferred:
+                    _, _, plain_total, plain_translation, _, _ = candidates(generator, False)
+                    total, translation, scores = prefer_higher_score(
+                        (total, translation, scores),
+                        (plain_total, plain_translation, scores_of(generator, False, judge)))
             placements = pipeline.placements(pruned, total, translation, scores, centroid, radius)
             if method == "d_random":
                 order = rng.permutation(len(placements))[:self.select]
