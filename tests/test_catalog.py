@@ -135,7 +135,8 @@ def test_catalog_entries_list_train_then_test():
     train = catalog.catalog_entries("train", 2)
     test = catalog.catalog_entries("test", 2)
     assert entries == train + test
-    assert len(train) == 2 * len(catalog.categories("train"))
+    named = [c for c in catalog.categories("train") if not c.on_request]
+    assert len(train) == 2 * len(named)
     assert len(test) == 2 * len(PAPER_TEST)
     assert {seed for _, _, seed in entries} == {0, 1}
     assert not {name for name, _, _ in train} & HELD_OUT
@@ -143,6 +144,24 @@ def test_catalog_entries_list_train_then_test():
         [("t_nut", "train", 0), ("t_nut", "test", 0), ("key", "test", 0)]
     with pytest.raises(StableplaceError):
         catalog.catalog_entries("train", 1, ["clamp"])
+
+
+def test_random_shapes_are_built_only_when_named():
+    on_request = {c.name for c in catalog.categories() if c.on_request}
+    assert on_request == {"block_assembly"}
+    assert not on_request & {name for name, _, _ in catalog.catalog_entries("train", 1)}
+    assert catalog.catalog_entries("train", 3, ["block_assembly"]) == [
+        ("block_assembly", "train", seed) for seed in range(3)]
+
+
+def test_block_assemblies_are_single_solids_of_varied_shape():
+    meshes = [catalog.make_part("block_assembly", seed, "train").mesh for seed in range(12)]
+    for mesh in meshes:
+        assert mesh.is_watertight and mesh.volume > 0
+        assert len(mesh.split(only_watertight=False)) == 1
+    # Varied: the layout seed changes the shape, not only its size.
+    shapes = {round(m.volume / m.convex_hull.volume, 2) for m in meshes}
+    assert len(shapes) >= 8
 
 
 def test_describe_is_json_and_reports_splits():

@@ -90,6 +90,16 @@ def test_rebuild_with_another_recipe_is_refused(mesh_folder, tmp_path):
     assert refused.stderr.startswith("error:") and refused.stderr.count("\n") == 1
 
 
+def test_a_second_build_into_a_folder_keeps_the_first_listed(mesh_folder, tmp_path):
+    out = tmp_path / "ds"
+    for folder in ("rods", "blocks"):
+        run_cli("dataset", "build", "--meshes", mesh_folder / folder, "--drops", 30,
+                "--placements", 4, "-o", out, "--quiet")
+    listed = [o["name"] for o in json.loads((out / "manifest.json").read_text())["objects"]]
+    assert sorted(listed) == ["blocks/brick", "blocks/tile", "rods/hexdisc", "rods/rod"]
+    assert len(listed) == len(object_files(out))
+
+
 def _write_bad_inputs(tmp_path: Path) -> dict[str, list]:
     mm_box = tmp_path / "mm_box.obj"
     trimesh.creation.box((20.0, 30.0, 50.0)).export(mm_box)

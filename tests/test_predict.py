@@ -7,7 +7,7 @@ import torch
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.rotations import rotation_about_z
 from stableplace.predict import (Pipeline, PredictConfig, gravity_directions, limit_correction,
-                                 prune_orientations, rest_on_lowest_point)
+                                 prefer_higher_score, prune_orientations, rest_on_lowest_point)
 from stableplace.training.stages import make_stage
 from stableplace.weights import LearnedStages
 
@@ -100,6 +100,38 @@ def test_placements_move_the_cloud_onto_the_table(untrained, box_cloud, refine):
             # G + D ablation: the lowest point (all 256 are fed) touches the table.
             assert abs(moved[:, 2].min()) < 1e-6
     assert {p.type for p in prediction.placements} == set(range(len(prediction.types())))
+
+
+def test_prefer_higher_score_takes_each_orientation_from_the_higher_scored_side():
+    generator = torch.Generator().manual_seed(5)
+    refined = (torch.randn(6, 3, 3, generator=generator), torch.randn(6, 3, generator=generator),
+               torch.rand(6, generator=generator))
+    unrefined = (torch.randn(6, 3, 3, generator=generator),
+                 torch.randn(6, 3, generator=generator), torch.rand(6, generator=generator))
+    rotations, translations, scores = prefer_higher_score(refined, unrefined)
+    assert torch.equal(scores, torch.maximum(refined[2], unrefined[2]))
+    for i in range(6):
+        side = unrefined if unrefined[2][i] > refined[2][i] else refined
+        assert torch.equal(rotations[i], side[0][i]) and torch.equal(translations[i], side[1][i])
+
+
+def test_pipeline_keeps_the_better_scored_of_refined_and_unrefined(untrained, box_cloud):
+    def scores_by_orientation(pipeline):
+        prediction = pipeline.predict(box_cloud)
+        return {p.generated.tobytes(): p.score
+                for p in prediction.placements + prediction.rejected}
+
+    # Every tilt of the untrained R is kept, so the two sides differ.
+    config = PredictConfig(noises=32, points=256, score_threshold=0.0, max_correction_deg=180.0)
+    both = scores_by_orientation(Pipeline(untrained, config))
+    refined = scores_by_orientation(
+        Pipeline(untrained, PredictConfig(**{**config.__dict__,
+                                             "unrefined_when_preferred": False})))
+    plain = scores_by_orientation(Pipeline(untrained, config, refine=False))
+    assert both.keys() == refined.keys() == plain.keys()
+    assert all(np.isclose(both[k], max(refined[k], plain[k]), atol=1e-6) for k in both)
+    # The untrained D does not always prefer the same side.
+    assert any(plain[k] > refined[k] for k in both) and any(refined[k] > plain[k] for k in both)
 
 
 def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, solids,

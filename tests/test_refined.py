@@ -36,6 +36,11 @@ def test_label_refined_writes_labelled_orientations_and_resumes(tiny_dataset, we
     again = subprocess.run(command, capture_output=True, text=True)
     assert again.returncode == 0 and again.stdout.startswith("0 objects labelled")
     assert refined_path(data, record.obj.name).stat().st_mtime_ns == stamp
+    # Each run is listed with the objects it labelled (none the second time).
+    import json
+    runs = json.loads((data / "refined" / "info.json").read_text())["runs"]
+    assert [len(run["objects"]) for run in runs] == [2, 0]
+    assert runs[0]["weights"] == str(weights_folder) and runs[0]["per_object"] == 5
 
 
 def test_refined_samples_match_the_stored_label(tiny_dataset):

@@ -212,6 +212,18 @@ def remove_stale_temporaries(root: Path) -> None:
         stale.unlink(missing_ok=True)
 
 
+def _listed_entries(root: Path, recipe: Recipe) -> dict[str, dict]:
+    """Manifest entries of an existing build of the same recipe whose files are there."""
+    manifest = root / MANIFEST
+    if not manifest.is_file():
+        return {}
+    content = json.loads(manifest.read_text())
+    if content.get("recipe") != json.loads(json.dumps(recipe.to_dict())):
+        return {}
+    return {entry["name"]: entry for entry in content.get("objects", [])
+            if (root / OBJECTS_DIR / entry["file"]).is_file()}
+
+
 def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe,
                   executor: Executor = Executor(), overwrite: bool = False,
                   show_progress: bool = True) -> dict:
@@ -226,9 +238,11 @@ def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe,
     root.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(root)
     todo, done = plan_build(root, specs, recipe, overwrite)
-    entries = {s.name: summarize(read_object(object_path(root, s.name)),
-                                 object_path(root, s.name)) for s in done}
-    order = [s.name for s in specs]
+    # Objects an earlier build put in the folder stay listed (a build may add categories).
+    entries = _listed_entries(root, recipe)
+    entries.update({s.name: summarize(read_object(object_path(root, s.name)),
+                                      object_path(root, s.name)) for s in done})
+    order = list(entries) + [s.name for s in specs if s.name not in entries]
 
     def save_manifest() -> dict:
         manifest = {"format_version": FORMAT_VERSION, "stableplace": __version__,

@@ -7,12 +7,14 @@ refined placements, drawn at random, are re-simulated (10° / 2 cm) and kept wit
 label, stable or not, as object orientations.
 
 Files: ``DATA/refined/<object>.npz`` (``quat`` (K, 4) xyzw object orientations,
-``stable`` (K,) bool), each written atomically, and ``DATA/refined/info.json`` (which
-weights, how many per object). A rerun skips finished objects.
+``stable`` (K,) bool), each written atomically, and ``DATA/refined/info.json`` (one entry
+per labelling run: which weights, how many per object, which objects). A rerun skips
+finished objects.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -99,6 +101,18 @@ def _label_one(record: ObjectRecord, count: int, seed: int) -> tuple[str, dict]:
     return record.obj.name, label_record(record, _PIPELINE["pipeline"], rng, count)
 
 
+def _record_run(data: Path, run: dict) -> None:
+    """Append one labelling run to ``refined/info.json``: objects added to a labelled
+    dataset later may be labelled by other networks, and the file says which did which."""
+    path = data / REFINED_DIR / "info.json"
+    info = json.loads(path.read_text()) if path.is_file() else {}
+    if info and "runs" not in info:          # a file from before runs were listed
+        info = {"runs": [info]}
+    info.setdefault("runs", []).append(run)
+    info["note"] = "validation objects are labelled too; training never sees them"
+    write_json_atomic(path, info)
+
+
 def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed: int = 0,
                   executor: Executor = Executor(), show_progress: bool = True) -> dict:
     """Label ``count`` refined placements of every training-split object of a dataset.
@@ -115,10 +129,8 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
             todo.append(path)
     # Records are read one at a time as workers free up, not all at once.
     tasks = ((read_object(path), count, seed) for path in todo)
-    write_json_atomic(data / REFINED_DIR / "info.json",
-                      {"weights": str(weights) if weights else "bundled", "per_object": count,
-                       "seed": seed, "note": "validation objects are labelled too; "
-                                             "training never sees them"})
+    _record_run(data, {"weights": str(weights) if weights else "bundled", "per_object": count,
+                       "seed": seed, "objects": [p.stem for p in todo]})
     bar = tqdm(total=len(todo), unit="object", desc="label", disable=not show_progress)
     stable = total = 0
     try:

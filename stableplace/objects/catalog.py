@@ -26,6 +26,7 @@ import trimesh
 
 from stableplace.errors import MeshError, StableplaceError, UnknownNameError
 from stableplace.objects.parts import (
+    assemblies,
     bearings,
     brackets,
     fasteners,
@@ -48,6 +49,9 @@ PAPER_TEST_CATEGORIES = (
 )
 #: Never in training: they measure generalisation to unseen kinds of part.
 HELD_OUT_CATEGORIES = ("clamp", "flanged_block_bearing", "key")
+#: Random shapes rather than a kind of part: in a dataset only when named (``categories``),
+#: so the default training set stays the named parts (docs/objects.md).
+ON_REQUEST_CATEGORIES = ("block_assembly",)
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ class Category:
         build: parameters -> closed mesh in metres.
         paper_test: one of the paper's twelve test categories.
         held_out: never in the training split.
+        on_request: listed in a dataset only when named (:func:`catalog_entries`).
     """
 
     name: str
@@ -108,6 +113,7 @@ class Category:
     build: Callable[[Mapping[str, float]], trimesh.Trimesh]
     paper_test: bool = False
     held_out: bool = False
+    on_request: bool = False
 
     @property
     def splits(self) -> tuple[str, ...]:
@@ -121,7 +127,8 @@ def _category(name: str, title: str, description: str,
               **params: Param) -> Category:
     return Category(name=name, title=title, description=description, params=params,
                     build=build, paper_test=name in PAPER_TEST_CATEGORIES,
-                    held_out=name in HELD_OUT_CATEGORIES)
+                    held_out=name in HELD_OUT_CATEGORIES,
+                    on_request=name in ON_REQUEST_CATEGORIES)
 
 
 # The registry. Ranges keep every dependent size safe (holes as fractions of the outside,
@@ -265,6 +272,12 @@ _CATEGORIES: tuple[Category, ...] = (
               pipe_diameter=_p((0.01, 0.035)), wall_ratio=_p((0.08, 0.18)),
               bend_ratio=_p((0.8, 1.2), (1.4, 2.0)), angle_deg=_p((45.0, 90.0)),
               socket_ratio=_p((0.4, 0.8))),
+    _category("block_assembly", "Block assembly",
+              "Random base solid with smaller solids fused on and through holes (training "
+              "only: shapes no other category has).", assemblies.build_block_assembly,
+              size=_p((0.015, 0.07), (0.075, 0.1)), aspect_y=_p((0.3, 1.0)),
+              aspect_z=_p((0.12, 0.8)), features=_p((1, 3), integer=True),
+              holes=_p((0, 2), integer=True), layout=_p((0, 999_999), integer=True)),
 )
 _BY_NAME: dict[str, Category] = {category.name: category for category in _CATEGORIES}
 
@@ -351,6 +364,7 @@ def catalog_entries(split: str, objects_per_category: int,
     ``split="all"`` lists the train entries, then the test entries. ``categories``
     restricts the list (kept in catalog order); a named category is skipped in a split it
     does not belong to, and naming one that is in none of the requested splits is an error.
+    Without ``categories``, the on-request ones (random shapes) are left out.
     """
     splits = SPLITS if _check_split(split, (*SPLITS, "all")) == "all" else (split,)
     if objects_per_category < 0:
@@ -366,7 +380,7 @@ def catalog_entries(split: str, objects_per_category: int,
     entries = []
     for split_name in splits:
         for category in _members(split_name):
-            if wanted is None or category.name in wanted:
+            if (category.name in wanted) if wanted is not None else not category.on_request:
                 entries += [(category.name, split_name, seed)
                             for seed in range(objects_per_category)]
     return entries

@@ -7,6 +7,7 @@ The parameter ranges, the train/test split and the public API live in
 """
 
 from stableplace.objects.parts import (
+    assemblies,
     bearings,
     brackets,
     fasteners,
@@ -17,5 +18,5 @@ from stableplace.objects.parts import (
     transmission,
 )
 
-__all__ = ["bearings", "brackets", "fasteners", "fittings", "nuts", "pins", "rings",
+__all__ = ["assemblies", "bearings", "brackets", "fasteners", "fittings", "nuts", "pins", "rings",
            "transmission"]
