@@ -9,8 +9,7 @@ DEMO_OUT ?= out/demo
 TRAIN_DATA ?= data/train
 WEIGHTS ?= stableplace/data/weights
 TRAIN_ARGS ?= --epochs 10 --steps-per-epoch 100 --batch-size 16 --seed 0 --threads 1 --quiet
-# Intermediate runs of the chain (not bundled): G's first fine-tune, the interim R and D,
-# D's first fine-tune.
+# Intermediate runs of the chain (not bundled): G's first fine-tune, the interim R and D.
 RUNS ?= out/runs
 
 .PHONY: demo test venv browser bench clean train-data weights
@@ -56,9 +55,6 @@ weights: $(STAMP)
 		--batch-size 16 --seed 3 --learning-rate 0.0005 --threads 1 --quiet
 	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(RUNS)/refiner_interim $(TRAIN_ARGS)
 	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(RUNS)/discriminator_interim $(TRAIN_ARGS)
-	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)
-	$(BIN)/stableplace train generator --variant l2g --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_l2g $(TRAIN_ARGS)
-	$(BIN)/stableplace train discriminator --variant pn2 --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator_pn2 $(TRAIN_ARGS)
 	# Hard negatives for D: R's outputs labelled by the simulator, with the networks of
 	# that time (G after its first fine-tune, the interim R).
 	mkdir -p $(RUNS)/labeller
@@ -70,22 +66,12 @@ weights: $(STAMP)
 	$(BIN)/stableplace train refiner --data $(TRAIN_DATA) -o $(WEIGHTS)/refiner \
 		--init-from $(RUNS)/refiner_interim --epochs 25 --steps-per-epoch 100 \
 		--batch-size 16 --seed 1 --threads 1 --quiet
-	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(RUNS)/discriminator_ft1 \
+	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator \
 		--init-from $(RUNS)/discriminator_interim --epochs 45 --steps-per-epoch 100 \
 		--batch-size 16 --seed 1 --refined-share 0.15 --learning-rate 0.0005 --threads 1 --quiet
-	# D's last fine-tune adds 33 random block assemblies (shapes of no named category),
-	# their hard negatives labelled by the final G and R.
-	$(BIN)/stableplace dataset build --split train --categories block_assembly \
-		--objects-per-category 33 --drops 1000 --workers 2 --seed 0 -o $(TRAIN_DATA) --quiet
-	mkdir -p $(RUNS)/labeller2
-	ln -sfn $(abspath $(WEIGHTS))/generator $(RUNS)/labeller2/generator
-	ln -sfn $(abspath $(WEIGHTS))/refiner $(RUNS)/labeller2/refiner
-	ln -sfn $(abspath $(RUNS))/discriminator_ft1 $(RUNS)/labeller2/discriminator
-	$(BIN)/stableplace dataset label-refined $(TRAIN_DATA) --weights $(RUNS)/labeller2 \
-		--per-object 32 --seed 0 --workers 2 --quiet
-	$(BIN)/stableplace train discriminator --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator \
-		--init-from $(RUNS)/discriminator_ft1 --epochs 20 --steps-per-epoch 100 \
-		--batch-size 16 --seed 6 --refined-share 0.15 --learning-rate 0.00025 --threads 2 --quiet
+	$(BIN)/stableplace train generator --variant cd --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_cd $(TRAIN_ARGS)
+	$(BIN)/stableplace train generator --variant l2g --data $(TRAIN_DATA) -o $(WEIGHTS)/generator_l2g $(TRAIN_ARGS)
+	$(BIN)/stableplace train discriminator --variant pn2 --data $(TRAIN_DATA) -o $(WEIGHTS)/discriminator_pn2 $(TRAIN_ARGS)
 
 clean:
 	rm -rf $(VENV) out

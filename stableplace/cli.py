@@ -398,6 +398,8 @@ def evaluate_regrasp_command(
         seed: int = typer.Option(0, help="Seed of the tasks."),
         scale: float = typer.Option(1.0, help="Every part this many times its catalog "
                                               "size (e.g. 2: 3D-printed models at 2:1)."),
+        placements: str = typer.Option("predicted", help="Plan with the 'predicted' "
+                                       "placement types or the true mesh's ('oracle')."),
         out: Optional[Path] = typer.Option(None, "-o", "--out", help="results.json "
                                            "(a rerun with the same settings resumes it)."),
         workers: int = _workers_option(),
@@ -408,7 +410,7 @@ def evaluate_regrasp_command(
     from stableplace.regrasp.run import evaluate_regrasp
     data = evaluate_regrasp(objects, per_category=per_category, tasks=tasks, noises=noises,
                             seed=seed, out=out, executor=Executor(executor, workers, address),
-                            scale=scale)
+                            scale=scale, placements=placements)
     if as_json:
         _print_json(data)
     else:

@@ -75,6 +75,7 @@ def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
     (("--tasks", "0"), "--tasks"),
     (("--objects", "no_such_part"), "no_such_part"),
     (("--objects", "t_nut:0", "--scale", "-2"), "scale"),
+    (("--objects", "t_nut:0", "--placements", "guessed"), "placements"),
 ])
 def test_evaluate_regrasp_argument_errors(args, message):
     result = run("evaluate-regrasp", *args)
@@ -86,7 +87,7 @@ def test_evaluate_regrasp_argument_errors(args, message):
 def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tmp_path):
     out = tmp_path / "results.json"
     settings = {"objects": "t_nut:0,key:1", "per_category": 2, "tasks": 1, "noises": 64,
-                "seed": 0, "scale": 1.0}
+                "seed": 0, "scale": 1.0, "placements": "predicted"}
     # A run killed after both objects: their records are kept as they are, not recomputed
     # (a recomputation would take minutes and replace the marker reasons).
     finished = [{"object": name, "category": name.split("-")[0], "task": 0, "success": True,
@@ -103,3 +104,6 @@ def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tm
     assert data["summary"]["successes"] == 2
     other = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 128, "-o", out)
     assert other.returncode == 2 and "other settings" in other.stderr
+    oracle = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64,
+                 "--placements", "oracle", "-o", out)
+    assert oracle.returncode == 2 and "other settings" in oracle.stderr

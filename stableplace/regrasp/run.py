@@ -92,8 +92,12 @@ def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
 
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
-                     out: Path | None = None, executor=None, scale: float = 1.0) -> dict:
+                     out: Path | None = None, executor=None, scale: float = 1.0,
+                     placements: str = "predicted") -> dict:
     """The flip experiment on every object, one worker task per object.
+
+    ``placements="oracle"`` plans with the true mesh's placement types instead of the
+    predicted ones: what the hand and the planner can do when the predictor is perfect.
 
     Each object's tasks are drawn with the seed (``seed``, its index in the list), so the
     result does not depend on the executor. With ``out``, the file is rewritten after
@@ -107,10 +111,13 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     from stableplace.regrasp.task import RegraspConfig
     if tasks < 1 or per_category < 1:
         raise StableplaceError("--tasks and --per-category must be at least 1")
+    if placements not in ("predicted", "oracle"):
+        raise StableplaceError(f"unknown placements {placements!r}; use predicted or oracle")
     executor = executor or Executor()
-    config = ExperimentConfig(tasks=tasks, regrasp=RegraspConfig(noises=noises))
+    config = ExperimentConfig(tasks=tasks, source=placements,
+                              regrasp=RegraspConfig(noises=noises))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
-                "noises": noises, "seed": seed, "scale": scale}
+                "noises": noises, "seed": seed, "scale": scale, "placements": placements}
     parts = test_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}
     if out is not None and Path(out).is_file():
