@@ -85,6 +85,9 @@ def dataset_build(
         split: str = typer.Option("train", help="Catalog split: train, test or all."),
         categories: Optional[str] = typer.Option(None, help="Comma-separated categories."),
         objects_per_category: int = typer.Option(11, help="Catalog instances per category."),
+        first_seed: int = typer.Option(0, help="Catalog seed of each category's first "
+                                               "instance (e.g. 11: parts the default "
+                                               "training set does not have)."),
         meshes: Optional[list[Path]] = typer.Option(
             None, help="Mesh/URDF files or category folders instead of the catalog."),
         scale: float = typer.Option(1.0, help="Scale applied to --meshes (0.001 for mm)."),
@@ -100,15 +103,17 @@ def dataset_build(
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
     from stableplace.dataset.build import Recipe, build_dataset, catalog_specs, object_specs
-    if drops < 1 or min(placements, observations) < 0 or min(workers, objects_per_category) < 1:
+    if drops < 1 or min(placements, observations, first_seed) < 0 or \
+            min(workers, objects_per_category) < 1:
         raise StableplaceError("--drops, --workers and --objects-per-category must be "
-                               "positive, --placements and --observations not negative")
+                               "positive, --placements, --observations and --first-seed "
+                               "not negative")
     run_on = Executor(executor, workers, address)
     if meshes:
         from stableplace.objects.meshio import load_objects
         specs = object_specs(load_objects(list(meshes), scale=scale))
     else:
-        specs = catalog_specs(split, objects_per_category, _split_list(categories))
+        specs = catalog_specs(split, objects_per_category, _split_list(categories), first_seed)
     recipe = Recipe(drops=drops, placements=placements, observations=observations, seed=seed)
     manifest = build_dataset(out, specs, recipe, run_on,
                              overwrite=overwrite, show_progress=not quiet)

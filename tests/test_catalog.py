@@ -154,6 +154,14 @@ def test_random_shapes_are_built_only_when_named():
         ("block_assembly", "train", seed) for seed in range(3)]
 
 
+def test_entries_can_start_at_a_later_seed():
+    later = catalog.catalog_entries("train", 2, ["t_nut"], first_seed=11)
+    assert later == [("t_nut", "train", 11), ("t_nut", "train", 12)]
+    default = {seed for _, _, seed in catalog.catalog_entries("train", 11)}
+    assert not default & {seed for _, _, seed in catalog.catalog_entries("train", 3,
+                                                                         first_seed=11)}
+
+
 def test_block_assemblies_are_single_solids_of_varied_shape():
     meshes = [catalog.make_part("block_assembly", seed, "train").mesh for seed in range(12)]
     for mesh in meshes:

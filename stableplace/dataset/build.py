@@ -67,10 +67,12 @@ class ObjectSpec:
 
 
 def catalog_specs(split: str, objects_per_category: int,
-                  categories: list[str] | None = None) -> list[ObjectSpec]:
+                  categories: list[str] | None = None, first_seed: int = 0
+                  ) -> list[ObjectSpec]:
     from stableplace.objects.catalog import catalog_entries, part_name
     return [ObjectSpec(part_name(cat, sp, seed), cat, sp, catalog_seed=seed)
-            for cat, sp, seed in catalog_entries(split, objects_per_category, categories)]
+            for cat, sp, seed in catalog_entries(split, objects_per_category, categories,
+                                                 first_seed)]
 
 
 def object_specs(objects: list[RigidObject]) -> list[ObjectSpec]:

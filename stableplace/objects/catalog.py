@@ -358,8 +358,10 @@ def make_part(category: str, seed: int, split: str = "train") -> RigidObject:
 
 
 def catalog_entries(split: str, objects_per_category: int,
-                    categories: list[str] | None = None) -> list[tuple[str, str, int]]:
-    """The ``(category, split, seed)`` triples of a dataset, seeds ``0 .. n-1``.
+                    categories: list[str] | None = None, first_seed: int = 0
+                    ) -> list[tuple[str, str, int]]:
+    """The ``(category, split, seed)`` triples of a dataset, seeds ``first_seed`` to
+    ``first_seed + n − 1``.
 
     ``split="all"`` lists the train entries, then the test entries. ``categories``
     restricts the list (kept in catalog order); a named category is skipped in a split it
@@ -382,7 +384,7 @@ def catalog_entries(split: str, objects_per_category: int,
         for category in _members(split_name):
             if (category.name in wanted) if wanted is not None else not category.on_request:
                 entries += [(category.name, split_name, seed)
-                            for seed in range(objects_per_category)]
+                            for seed in range(first_seed, first_seed + objects_per_category)]
     return entries
 
 
