@@ -7,6 +7,7 @@ Every user error is one line on stderr (``error: …``) and exit status 2; see
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Optional
@@ -440,12 +441,27 @@ def demo(out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Output 
     typer.echo(run_demo(out, object_, seed=seed, noises=noises, show_progress=not quiet))
 
 
+INTERRUPTED = "interrupted; finished work is kept, rerun to resume"
+
+
+def _terminated(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main() -> None:
+    # SIGTERM (a scheduler's or `kill`'s) ends a job like Ctrl-C: the finally blocks run,
+    # worker processes are stopped, and the message says that finished work is kept.
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         app()
     except StableplaceError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
-        typer.echo("interrupted; finished work is kept, rerun to resume", err=True)
+        typer.echo(INTERRUPTED, err=True)
         sys.exit(130)
+    except SystemExit as exc:
+        # Typer turns a KeyboardInterrupt inside a command into a silent exit 130.
+        if exc.code == 130:
+            typer.echo(INTERRUPTED, err=True)
+        raise

@@ -87,22 +87,31 @@ def run_tasks(function: Callable, tasks: Iterable[tuple], executor: Executor,
         # Fresh interpreters, not forks: a fork of a process that already simulated or
         # ran torch (threads, PyBullet state) can hang, as a serial build followed by a
         # pooled one in one benchmark did.
-        with ProcessPoolExecutor(executor.workers, mp_context=multiprocessing.get_context(
-                "spawn"), initializer=initializer, initargs=initargs) as pool:
-            running: set = set()
-            try:
-                while True:
-                    while len(running) < 2 * executor.workers and (
-                            task := next(tasks, None)) is not None:
-                        running.add(pool.submit(function, *task))
-                    if not running:
-                        break
-                    finished, running = wait(running, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        yield future.result()
-            finally:
-                for future in running:
-                    future.cancel()
+        pool = ProcessPoolExecutor(executor.workers, mp_context=multiprocessing.get_context(
+            "spawn"), initializer=initializer, initargs=initargs)
+        running: set = set()
+        completed = False
+        try:
+            while True:
+                while len(running) < 2 * executor.workers and (
+                        task := next(tasks, None)) is not None:
+                    running.add(pool.submit(function, *task))
+                if not running:
+                    break
+                finished, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    yield future.result()
+            completed = True
+        finally:
+            for future in running:
+                future.cancel()
+            if not completed:
+                # Interrupted (Ctrl-C, SIGTERM, a failed task): workers would otherwise go
+                # on computing tasks nobody will collect, for minutes, after the job ends.
+                # (ProcessPoolExecutor.terminate_workers needs Python 3.14.)
+                for process in list((getattr(pool, "_processes", None) or {}).values()):
+                    process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 # -- Ray ----------------------------------------------------------------------------------

@@ -128,3 +128,54 @@ def test_evaluate_on_ray_gives_the_results_of_one_process(tiny_dataset, weights_
     for name in alone:
         assert alone[name]["methods"] == on_ray[name]["methods"], name
         assert alone[name]["d_to"] == on_ray[name]["d_to"], name
+
+
+def _children(pid: int) -> set[int]:
+    """Live processes whose parent is ``pid`` (Linux /proc)."""
+    found = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stat:
+                    fields = stat.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.add(int(entry))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_sigterm_stops_the_workers_of_a_pooled_job(mesh_folder, tmp_path):
+    import signal
+    import time
+    # Each object takes many seconds to drop, so workers that outlived the job would
+    # still be at their first task when the check runs.
+    process = subprocess.Popen([sys.executable, "-m", "stableplace", "dataset", "build",
+                                "--meshes", str(mesh_folder), "--drops", "20000",
+                                "--workers", "2", "-o", str(tmp_path / "ds"), "--quiet"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    workers: set[int] = set()
+    while time.time() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        # The pool's workers, not its resource tracker: they import stableplace.
+        workers = {pid for pid in _children(process.pid)
+                   if "spawn_main" in open(f"/proc/{pid}/cmdline").read()}
+    assert len(workers) >= 2
+    time.sleep(2.0)      # the workers are busy with their first objects
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=30)
+    assert process.returncode == 130 and "finished work is kept" in stderr
+    deadline = time.time() + 5
+    while time.time() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers)
