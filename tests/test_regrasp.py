@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
-from stableplace.regrasp.placements import PlacementType, flip_type, oracle_types, snap_to_faces
+from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
+                                            oracle_types, snap_to_faces)
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.scene import FINGER_JOINTS, Scene
 from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
@@ -148,6 +149,34 @@ def test_a_body_of_revolution_type_holds_every_roll_about_its_axis():
     plain = PlacementType(0, np.eye(3), 0.004, 0.99)
     assert abs(plain.angle_to(gravity_direction(rotation_about_axis(axis, 2.0))) - 2.0) < 1e-9
     assert lying.to_dict()["axis"] == [1.0, 0.0, 0.0]
+
+
+def test_merge_by_axis_joins_the_rolls_and_keeps_the_ends_apart():
+    axis = np.array([0.0, 0.0, 1.0])
+    # Lying at three rolls (90° to the axis) and standing on either end (0° and 180°).
+    rolls = [PlacementType(i, rotation_about_axis([1.0, 0.0, 0.0], np.pi / 2)
+                           @ rotation_about_axis(axis, roll), 0.004, 0.3 - 0.1 * i)
+             for i, roll in enumerate((0.0, 1.0, 2.5))]
+    ends = [PlacementType(3, np.eye(3), 0.01, 0.05),
+            PlacementType(4, rotation_about_axis([1.0, 0.0, 0.0], np.pi), 0.01, 0.04)]
+    merged = merge_by_axis(rolls + ends, axis, np.deg2rad(10.0))
+    assert [t.id for t in merged] == [0, 1, 2]
+    assert np.isclose(merged[0].score, 0.3 + 0.2 + 0.1) and len(merged[0].symmetric) == 2
+    assert np.allclose(merged[0].rotation, rolls[0].rotation)
+    assert {round(t.score, 2) for t in merged[1:]} == {0.05, 0.04}
+    assert all(np.allclose(t.axis, axis) for t in merged)
+
+
+def test_oracle_types_of_a_pin_are_one_lying_type_with_its_axis():
+    pin = make_part("cylindrical_pin", 0, "test")
+    types = oracle_types(pin)
+    lying = types[0]
+    long_axis = np.argmax(pin.mesh.extents)
+    assert lying.axis is not None and abs(lying.axis[long_axis]) > 0.99
+    assert abs(float(angle_between(lying.down, lying.axis)) - np.pi / 2) < np.deg2rad(5)
+    assert lying.score > 0.9
+    # Any roll of the lying pin is that type: no other type is within 30° of it.
+    assert all(t.angle_to(lying.down) > np.deg2rad(30) for t in types[1:])
 
 @pytest.mark.slow
 def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):

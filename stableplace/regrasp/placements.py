@@ -156,14 +156,51 @@ def _turn_down_to(rotation: np.ndarray, down: np.ndarray) -> np.ndarray:
     return turn @ rotation
 
 
-def oracle_types(obj, min_probability: float = 0.02) -> list[PlacementType]:
+def oracle_types(obj, min_probability: float = 0.02, axis_merge_deg: float = 10.0
+                 ) -> list[PlacementType]:
     """Types from the true mesh (quasi-static stable poses of the hull with the mesh's centre
-    of mass, trimesh): for comparison and debugging, never for the experiments."""
+    of mass, trimesh): for comparison and debugging, never for the experiments.
+
+    Like the predicted types, a body of revolution (its axis found on surface samples of
+    the mesh, :func:`stableplace.geometry.revolution.revolution_axis`) gets its axis, and
+    poses at the same angle to it (within ``axis_merge_deg``: the facets of a polygonal
+    cylinder, its rolls) are one type; otherwise a pin would have as many types as its
+    side has facets, and its flip goal would be its own roll.
+    """
     import trimesh
+
+    from stableplace.geometry.revolution import revolution_axis
+    # The threshold applies to the merged types: each facet of a round side alone is
+    # below it.
     transforms, probabilities = trimesh.poses.compute_stable_poses(
-        obj.hull, center_mass=obj.com, threshold=min_probability)
-    return [PlacementType(index, t[:3, :3], float(t[2, 3]), float(p))
-            for index, (t, p) in enumerate(zip(transforms, probabilities))]
+        obj.hull, center_mass=obj.com, threshold=0.0)
+    types = [PlacementType(index, t[:3, :3], float(t[2, 3]), float(p))
+             for index, (t, p) in enumerate(zip(transforms, probabilities))]
+    samples, _ = trimesh.sample.sample_surface(obj.mesh, 4000, seed=0)
+    found = revolution_axis(np.asarray(samples), np.random.default_rng(0))
+    if found is not None and axis_merge_deg > 0:
+        types = merge_by_axis(types, found.direction, np.deg2rad(axis_merge_deg))
+    kept = sorted((t for t in types if t.score >= min_probability), key=lambda t: -t.score)
+    return [replace(t, id=index) for index, t in enumerate(kept)]
+
+
+def merge_by_axis(types: list[PlacementType], axis: np.ndarray, tolerance: float
+                  ) -> list[PlacementType]:
+    """Types (by decreasing score) whose gravity directions make the same angle with the
+    object-frame ``axis`` (within ``tolerance``, radians) become one: the best keeps its
+    pose, takes the others' directions as symmetric copies, the summed score, the axis."""
+    groups: list[list[PlacementType]] = []
+    for placement_type in sorted(types, key=lambda t: -t.score):
+        angle = float(angle_between(placement_type.down, axis))
+        for group in groups:
+            if abs(float(angle_between(group[0].down, axis)) - angle) <= tolerance:
+                group.append(placement_type)
+                break
+        else:
+            groups.append([placement_type])
+    return [replace(group[0], id=index, score=float(sum(t.score for t in group)),
+                    symmetric=tuple(t.down for t in group[1:]), axis=np.asarray(axis, float))
+            for index, group in enumerate(groups)]
 
 
 def closest_type(types: list[PlacementType], rotation: np.ndarray) -> tuple[int, float]:
