@@ -243,7 +243,8 @@ def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe,
     # Objects an earlier build put in the folder stay listed (a build may add categories).
     entries = _listed_entries(root, recipe)
     entries.update({s.name: summarize(read_object(object_path(root, s.name)),
-                                      object_path(root, s.name)) for s in done})
+                                      object_path(root, s.name))
+                    for s in done if s.name not in entries})
     order = list(entries) + [s.name for s in specs if s.name not in entries]
 
     def save_manifest() -> dict:

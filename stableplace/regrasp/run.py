@@ -27,11 +27,10 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    report: Path | None = None) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
-    from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
+    from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
+                                          placement_types, run_regrasp)
     # Argument errors first, before seconds of observing and predicting.
-    if placements not in ("predicted", "oracle"):
-        raise StableplaceError(f"unknown placement source {placements!r}; use predicted "
-                               f"or oracle")
+    check_placement_source(placements)
     if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
         raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
     obj = load_source(source, scale)
@@ -108,11 +107,10 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.parallel import Executor, run_tasks
     from stableplace.regrasp.experiment import ExperimentConfig, summarize, test_objects
-    from stableplace.regrasp.task import RegraspConfig
+    from stableplace.regrasp.task import RegraspConfig, check_placement_source
     if tasks < 1 or per_category < 1:
         raise StableplaceError("--tasks and --per-category must be at least 1")
-    if placements not in ("predicted", "oracle"):
-        raise StableplaceError(f"unknown placements {placements!r}; use predicted or oracle")
+    check_placement_source(placements)
     executor = executor or Executor()
     config = ExperimentConfig(tasks=tasks, source=placements,
                               regrasp=RegraspConfig(noises=noises))

@@ -43,6 +43,17 @@ class RegraspConfig:
     node_angle_deg: float = 5.0
 
 
+#: Where a regrasp's placement types come from (:func:`placement_types`).
+PLACEMENT_SOURCES = ("predicted", "oracle")
+
+
+def check_placement_source(source: str) -> str:
+    if source not in PLACEMENT_SOURCES:
+        raise StableplaceError(f"unknown placement source {source!r} (--placements); use "
+                               f"{' or '.join(PLACEMENT_SOURCES)}")
+    return source
+
+
 def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: int = 1024,
                     seed: int = 0, pipeline=None, max_orientations: int = 256,
                     snap_deg: float = 8.0) -> list[PlacementType]:
@@ -60,12 +71,10 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     settings stay the pipeline's. (:func:`run_regrasp` adds the observed placement,
     :func:`with_observed_type`.)
     """
-    if source == "oracle":
+    if check_placement_source(source) == "oracle":
         if obj is None:
             raise StableplaceError("oracle placements need the object's mesh")
         return oracle_types(obj)
-    if source != "predicted":
-        raise StableplaceError(f"unknown placement source {source!r}; use predicted or oracle")
     from stableplace.predict import Pipeline, PredictConfig
     pipeline = pipeline or Pipeline(config=PredictConfig(
         noises=noises, seed=seed, max_orientations=max_orientations,

@@ -33,15 +33,16 @@ def _primitive(kind: str, size: np.ndarray, rng: np.random.Generator) -> trimesh
     return sh.extrude(sh.regular_polygon(corners, radius, float(rng.uniform(0, 360))), -hz, hz)
 
 
+def _z_to(mesh: trimesh.Trimesh, axis: int) -> trimesh.Trimesh:
+    """A solid built along z turned so that its z runs along ``axis`` (0, 1, 2)."""
+    return sh.z_to_x(mesh) if axis == 0 else sh.z_to_y(mesh) if axis == 1 else mesh
+
+
 def _turned_up(mesh: trimesh.Trimesh, size: np.ndarray, rng: np.random.Generator
                ) -> tuple[trimesh.Trimesh, np.ndarray]:
     """The solid with a random one of its axes up, and its new axis-aligned size."""
     axis = int(rng.integers(3))
-    if axis == 0:
-        return sh.z_to_x(mesh), size[[2, 1, 0]]
-    if axis == 1:
-        return sh.z_to_y(mesh), size[[0, 2, 1]]
-    return mesh, size
+    return _z_to(mesh, axis), size[[[2, 1, 0], [0, 2, 1], [0, 1, 2]][axis]]
 
 
 @sh.finished
@@ -78,9 +79,7 @@ def build_block_assembly(p: Mapping[str, float]) -> trimesh.Trimesh:
         radius = float(rng.uniform(0.08, 0.2) * min(base_size[others]))
         centre = rng.uniform(-0.5, 0.5, 3) * half
         length = extent[axis] * 2 + 2 * sh.OVERSHOOT
-        cutter = sh.cylinder(radius, -length / 2, length / 2)
-        cutter = sh.z_to_x(cutter) if axis == 0 else sh.z_to_y(cutter) if axis == 1 \
-            else cutter
+        cutter = _z_to(sh.cylinder(radius, -length / 2, length / 2), axis)
         cutters.append(sh.translated(cutter, centre))
     drilled = sh.difference(body, *cutters)
     # A hole may cut a fused solid off the base: then the assembly stays undrilled.
