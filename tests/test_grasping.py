@@ -91,3 +91,45 @@ def test_prefilter_rejects_approaches_from_below_the_table(box_points):
     upward = np.array([g.approach[2] > 0.2 for g in grasps])   # approach pointing up
     assert passed.any()
     assert not np.any(passed & upward)
+
+
+def test_the_hand_model_finds_the_fingers_lowest_point_like_pybullet(scene):
+    """The pre-filter's finger hulls against PyBullet's own finger collision shapes: for
+    random arm configurations, the lowest finger point the model predicts from the TCP
+    pose is the height PyBullet measures between the fingers and the table plane."""
+    from stableplace.grasping.hand import finger_points
+    from stableplace.regrasp.scene import FINGER_JOINTS, HOME
+    rng = np.random.default_rng(7)
+    for _ in range(12):
+        q = HOME + rng.uniform(-0.6, 0.6, 7)
+        opening = float(rng.uniform(0.01, 0.08))
+        scene.set_fingers(opening)
+        rotation, origin = scene.forward(q)
+        model = float(np.min(finger_points(opening) @ rotation[2] + origin[2]))
+        measured = min(point[8] for link in FINGER_JOINTS
+                       for point in scene.client.getClosestPoints(
+                           scene.robot, scene.world.plane, 1.0, linkIndexA=link))
+        assert abs(model - measured) < 1.5e-3, (q, model, measured)
+
+
+def test_points_inside_hand_agrees_with_a_plain_half_space_test():
+    """The bounding-box shortcut of the finger test against every plane for every point."""
+    from stableplace.grasping.hand import (TCP_OFFSET, finger_hull, finger_points,
+                                           hand_boxes, points_inside_hand)
+    rng = np.random.default_rng(8)
+    opening, margin = 0.03, 0.001
+    points = rng.uniform([-0.03, -0.06, -0.14], [0.03, 0.06, 0.02], (20000, 3))
+    _, normals, offsets = finger_hull()
+    expected = np.zeros(len(points), dtype=bool)
+    for low, high in hand_boxes():
+        expected |= np.all((points >= low - margin) & (points <= high + margin), axis=1)
+    for sign in (1.0, -1.0):         # left finger, and the right one turned 180° about z
+        flip = np.diag([sign, sign, 1.0])
+        origin = np.array([0.0, sign * opening / 2, 0.0584 - TCP_OFFSET])
+        local = (points - origin) @ flip
+        expected |= np.all(local @ normals.T <= offsets + margin, axis=1)
+    found = points_inside_hand(points, opening, margin)
+    assert np.array_equal(found, expected)
+    assert 100 < found.sum() < len(points)
+    # The fingers' hull vertices are inside (on the boundary of) the model.
+    assert points_inside_hand(finger_points(opening), opening, 1e-9).all()

@@ -13,7 +13,8 @@ from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_a
                                             oracle_types, snap_to_faces)
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.scene import FINGER_JOINTS, Scene
-from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
+from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
+                                        table_contact_points)
 from stableplace.regrasp.task import placement_types, run_regrasp
 
 #: G's outputs for the acceptance test (the CLI's default is 1024).
@@ -66,6 +67,24 @@ def test_an_object_already_in_the_goal_type_needs_no_step(oracle_plan, t_nut):
     assert planner.plan(rotation, position, initial_type).steps == []
 
 
+def test_a_type_the_part_cannot_rest_in_is_never_planned_through(oracle_plan, t_nut):
+    """The intermediate type of the oracle flip, copied and tilted 30° onto an edge (centre
+    of mass outside the support): the copy shares the grasps, yet is never a step."""
+    planner, plan, goal = oracle_plan
+    obj, _, rotation, position, points = t_nut
+    middle = planner.types[plan.steps[0].place.type]
+    tilt = Rotation.from_rotvec(np.deg2rad(30.0) * np.array([1.0, 0.0, 0.0])).as_matrix()
+    tilted = tilt @ middle.rotation
+    height = -float(np.min((points @ tilted.T)[:, 2]))
+    types = [*planner.types.values(), PlacementType(100, tilted, height, 1.0)]
+    other = RegraspPlanner(points, types, np.random.default_rng(0))
+    try:
+        assert other.cannot_rest == {100}
+        assert 100 not in other.plan(rotation, position, goal).type_sequence
+    finally:
+        other.close()
+
+
 def test_the_scene_couples_the_fingers_and_nothing_else():
     """Friction only: the single constraint is the fingers' gear, never hand ↔ object."""
     with Scene() as scene:
@@ -98,6 +117,35 @@ def test_support_margin_of_a_box_is_half_its_narrow_side():
     assert abs(support.width - 0.01) < 5e-4
     assert abs(support.tip_angle - np.arctan2(0.005, 0.015)) < np.deg2rad(2)
     assert abs(abs(support.edge_normal[0]) - 1.0) < 1e-3     # nearest edges: ±x
+
+
+def test_table_contact_points_fill_the_unseen_bottom_face_of_a_box():
+    size = np.array([0.01, 0.04, 0.03])
+    points = box_cloud(size)
+    seen = points[points[:, 2] > -size[2] / 2 + 1e-9]         # the cameras miss the bottom
+    rotation = Rotation.from_euler("xyz", [0.3, -0.2, 1.0]).as_matrix()
+    down = rotation @ np.array([0.0, 0.0, -1.0])               # object frame = rotated
+    filled = table_contact_points(seen @ rotation.T, down, spacing=0.001) @ rotation
+    assert np.allclose(filled[:, 2], -size[2] / 2, atol=1e-4)  # on the bottom face plane
+    assert np.all(np.abs(filled[:, :2]) <= size[:2] / 2 + 1e-6)  # within the face
+    assert abs(len(filled) - size[0] * size[1] / 1e-6) < 0.15 * size[0] * size[1] / 1e-6
+
+
+def test_table_contact_points_leave_the_bore_of_a_ring_open():
+    rng = np.random.default_rng(5)
+    outer, inner, height, count = 0.012, 0.006, 0.01, 6000
+    angle, z = rng.uniform(0, 2 * np.pi, count), rng.uniform(0, height, count)
+    radius = np.where(rng.random(count) < 0.5, outer, inner)
+    walls = np.stack([radius * np.cos(angle), radius * np.sin(angle), z], axis=1)
+    r_top = np.sqrt(rng.uniform(inner**2, outer**2, count))
+    top = np.stack([r_top * np.cos(angle), r_top * np.sin(angle), np.full(count, height)], 1)
+    filled = table_contact_points(np.vstack([walls, top]), np.array([0.0, 0.0, -1.0]),
+                                  spacing=0.001)
+    r = np.linalg.norm(filled[:, :2], axis=1)
+    # Open up to two grid spacings from its wall; the annulus itself filled.
+    assert np.all(r >= inner - 0.0021)
+    annulus = np.pi * (outer**2 - (inner + 0.001)**2) / 1e-6    # grid points it holds
+    assert np.sum(r > inner + 0.001) > 0.85 * annulus
 
 
 def test_lean_lowers_the_side_of_the_edge_normal():

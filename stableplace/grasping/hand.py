@@ -1,53 +1,94 @@
-"""A box model of the open Panda hand, in the TCP (grasp) frame, for fast pre-filters.
+"""A geometric model of the open Panda hand, in the TCP (grasp) frame, for fast pre-filters.
 
-The boxes enclose the collision meshes of pybullet_data's ``panda_hand`` and fingers (the
-TCP is 0.105 m in front of the hand frame; the fingers start 0.0584 m in front of it and
-are 0.0538 m long, 0.0264 m thick and 0.021 m wide, 0.0176 m at the pads, the width used
-here because the pads are what comes near the table). They only prune candidates cheaply: the
-real check is PyBullet's, with the whole arm (:mod:`stableplace.grasping.feasibility`).
+Palm and wrist are boxes that enclose pybullet_data's ``panda_hand`` collision mesh and the
+flange behind it. Each finger is the convex hull of its collision mesh
+(``meshes/collision/finger.obj``), which is also what PyBullet collides (it turns a link's
+mesh into its convex hull). The finger tapers: 26 mm thick and 21 mm wide at its root,
+14 mm thick and 11–17 mm wide (rounded corners) at the tip. An enclosing box of the whole
+finger (the first model) made every tilted approach to a flat part look 2–10 mm lower than
+it is, and rejected fingertip grasps of thin parts that PyBullet accepts. The TCP is
+0.105 m in front of the hand frame; the fingers start 0.0584 m in front of it and are
+0.0538 m long, so the tips reach 7.2 mm beyond the TCP. These models only prune candidates
+cheaply: the real check is PyBullet's, with the whole arm
+(:mod:`stableplace.grasping.feasibility`).
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
+import os
 
 import numpy as np
 
 TCP_OFFSET = 0.105
-FINGER_START, FINGER_LENGTH = 0.0584, 0.0538
-FINGER_HALF_WIDTH, FINGER_THICKNESS = 0.0088, 0.0264
+FINGER_START = 0.0584
 PALM_LOW, PALM_HIGH = np.array([-0.0316, -0.104, -0.0259]), np.array([0.0316, 0.1004, 0.066])
 #: The flange and the last link behind the hand, as one generous box.
 WRIST_LOW, WRIST_HIGH = np.array([-0.06, -0.06, -0.12]), np.array([0.06, 0.06, -0.0259])
 
 
-def hand_boxes(opening: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(low, high) corners of the palm, wrist and both fingers in the TCP frame."""
-    shift = np.array([0.0, 0.0, -TCP_OFFSET])
-    z0 = FINGER_START - TCP_OFFSET
+@functools.lru_cache(maxsize=1)
+def finger_hull() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The left finger's convex hull in its own link frame (pad at y = 0, outward +y, tip
+    at z = 0.0538): (vertices (V, 3), outward face normals (F, 3), face offsets (F,))."""
+    import pybullet_data
+    import trimesh
+    path = os.path.join(pybullet_data.getDataPath(), "franka_panda", "meshes", "collision",
+                        "finger.obj")
+    hull = trimesh.load(path, force="mesh").convex_hull
+    normals = np.asarray(hull.face_normals)
+    offsets = np.einsum("fk,fk->f", normals, hull.vertices[hull.faces[:, 0]])
+    return np.asarray(hull.vertices), normals, offsets
+
+
+def _finger_transforms(opening: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(rotation, origin) of the left and right finger frames in the TCP frame."""
     half = opening / 2.0
-    fingers = [(np.array([-FINGER_HALF_WIDTH, half, z0]),
-                np.array([FINGER_HALF_WIDTH, half + FINGER_THICKNESS, z0 + FINGER_LENGTH])),
-               (np.array([-FINGER_HALF_WIDTH, -half - FINGER_THICKNESS, z0]),
-                np.array([FINGER_HALF_WIDTH, -half, z0 + FINGER_LENGTH]))]
-    return [(PALM_LOW + shift, PALM_HIGH + shift), (WRIST_LOW + shift, WRIST_HIGH + shift),
-            *fingers]
+    z0 = FINGER_START - TCP_OFFSET
+    # The right finger is the left one turned by 180° about z (panda.urdf).
+    return [(np.eye(3), np.array([0.0, half, z0])),
+            (np.diag([-1.0, -1.0, 1.0]), np.array([0.0, -half, z0]))]
+
+
+def hand_boxes() -> list[tuple[np.ndarray, np.ndarray]]:
+    """(low, high) corners of the palm and wrist boxes in the TCP frame."""
+    shift = np.array([0.0, 0.0, -TCP_OFFSET])
+    return [(PALM_LOW + shift, PALM_HIGH + shift), (WRIST_LOW + shift, WRIST_HIGH + shift)]
 
 
 def hand_corners(opening: float) -> np.ndarray:
-    """(32, 3) corners of :func:`hand_boxes`, TCP frame."""
+    """(C, 3) TCP-frame points whose convex hulls bound the open hand: the corners of
+    :func:`hand_boxes` and both fingers' hull vertices. The lowest of them is the hand's
+    lowest point in any orientation."""
     corners = [np.where(np.array(mask, dtype=bool), high, low)
-               for low, high in hand_boxes(opening)
+               for low, high in hand_boxes()
                for mask in itertools.product((0, 1), repeat=3)]
-    return np.array(corners)
+    return np.vstack([np.array(corners), finger_points(opening)])
+
+
+def finger_points(opening: float) -> np.ndarray:
+    """(2V, 3) TCP-frame vertices of both fingers' convex hulls, the hand open to
+    ``opening``."""
+    vertices = finger_hull()[0]
+    return np.vstack([vertices @ rotation.T + origin
+                      for rotation, origin in _finger_transforms(opening)])
 
 
 def points_inside_hand(points_tcp: np.ndarray, opening: float, margin: float = 0.0
                        ) -> np.ndarray:
-    """(…, N) mask of TCP-frame points inside a box of the open hand grown by ``margin``."""
+    """(…, N) mask of TCP-frame points inside the open hand (palm, wrist, fingers) grown
+    by ``margin``."""
     inside = np.zeros(points_tcp.shape[:-1], dtype=bool)
-    for low, high in hand_boxes(opening):
+    for low, high in hand_boxes():
         inside |= np.all((points_tcp >= low - margin) & (points_tcp <= high + margin), axis=-1)
+    vertices, normals, offsets = finger_hull()
+    low, high = vertices.min(axis=0) - margin, vertices.max(axis=0) + margin
+    for rotation, origin in _finger_transforms(opening):
+        local = (points_tcp - origin) @ rotation        # into the finger's frame
+        # The hull's 32 planes only for the few points inside its bounding box.
+        near = np.all((local >= low) & (local <= high), axis=-1) & ~inside
+        inside[near] = np.all(local[near] @ normals.T <= offsets + margin, axis=-1)
     return inside
 
 

@@ -133,6 +133,10 @@ class RegraspPlanner:
                       for t in types}
         com = com_estimate(self.points)
         self.quality = {t.id: placement_quality(t, self.points, com) for t in types}
+        #: Types the cloud says the part cannot rest in (centre of mass outside the
+        #: support): never planned through, only started from or aimed at.
+        self.cannot_rest = {t.id for t in types
+                            if support_of(self.points, com, t.rotation).margin < 0}
         self._nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
@@ -200,6 +204,7 @@ class RegraspPlanner:
         self._evaluated.pop(INITIAL, None)
         initial_mask = self._prefilter(rotation, position)
         groups = self.type_graph(initial_mask)
+        groups.remove_nodes_from(self.cannot_rest - {goal_type})
         direct = groups.has_edge(INIT_GROUP, goal_type)
         one_step = {"possible": False, "reason": "no grasp candidate is steep enough and "
                     "clear of the table in both the initial and the goal placements"}

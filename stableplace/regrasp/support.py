@@ -76,6 +76,52 @@ def support_of(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     return Support(margin, float(np.arctan2(margin, height)), normal, float(min(widths)))
 
 
+def table_contact_points(points: np.ndarray, down: np.ndarray, band: float = 0.0012,
+                         spacing: float | None = None) -> np.ndarray:
+    """Object-frame points on the face the part rests on in its observed placement.
+
+    The cameras look from above, so the face on the table is never seen, and with it half
+    of every antipodal pair across the part's thickness in the placements where that face
+    stands upright (a key observed on its edge has no grasp across its width when lying
+    flat). The table tells where that face is: the part touches the plane at its lowest
+    points. This fills the convex hull (in the table plane) of the cloud points within
+    ``band`` of the lowest, at the lowest level, on a grid at ``spacing`` (default: the
+    cloud's median nearest-neighbour distance), but only under the part: a grid point is
+    kept when some cloud point lies above it within two spacings (seen from above), so the
+    bore of a ring standing on its end stays open. The points lie inside the cloud's
+    convex hull, so they change neither the planning obstacle nor the centre-of-mass
+    estimate.
+
+    Args:
+        points: (N, 3) object-frame cloud.
+        down: object-frame gravity direction of the observed placement.
+    """
+    from scipy.spatial import cKDTree
+    down = np.asarray(down, dtype=float) / np.linalg.norm(down)
+    helper = np.eye(3)[int(np.argmin(np.abs(down)))]
+    e1 = np.cross(down, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(down, e1)
+    depth = points @ down                     # larger = lower on the table
+    low = points[depth >= depth.max() - band]
+    if spacing is None:
+        distances, _ = cKDTree(points).query(points, k=2)
+        spacing = float(np.median(distances[:, 1]))
+    uv = np.stack([low @ e1, low @ e2], axis=1)
+    try:
+        hull = ConvexHull(uv)
+    except (QhullError, ValueError):
+        return np.zeros((0, 3))
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    grid = np.stack(np.meshgrid(np.arange(lo[0], hi[0] + spacing, spacing),
+                                np.arange(lo[1], hi[1] + spacing, spacing)), -1).reshape(-1, 2)
+    inside = np.all(grid @ hull.equations[:, :2].T + hull.equations[:, 2] <= 1e-9, axis=1)
+    grid = grid[inside]
+    above, _ = cKDTree(np.stack([points @ e1, points @ e2], axis=1)).query(grid)
+    grid = grid[above <= 2.0 * spacing]
+    return grid[:, :1] * e1 + grid[:, 1:] * e2 + depth.max() * down
+
+
 def lean_rotation(edge_normal: np.ndarray, angle: float) -> np.ndarray:
     """World rotation that raises the side of a placement towards ``edge_normal`` by
     ``angle`` (radians): the rotation about the horizontal axis z × n, negated."""

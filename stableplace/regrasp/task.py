@@ -21,6 +21,7 @@ from stableplace.regrasp.placements import (PlacementType, flip_type, oracle_typ
                                             predicted_types, snap_to_faces)
 from stableplace.regrasp.planner import PlannerConfig, RegraspPlanner
 from stableplace.regrasp.scene import Scene
+from stableplace.regrasp.support import table_contact_points
 from stableplace.sim.rest import RestConfig, settle
 
 PLAN_FORMAT = "stableplace-regrasp-plan/1"
@@ -41,6 +42,9 @@ class RegraspConfig:
     #: A placed object this close to its planned node continues the plan; else replanned.
     node_distance: float = 0.008
     node_angle_deg: float = 5.0
+    #: Complete the cloud with the unseen face it rests on (support.table_contact_points)
+    #: before grasps are sampled.
+    table_contact: bool = True
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
@@ -157,6 +161,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
               "observed_type": next((t.id for t in types if t.id not in predicted_ids), None),
               "timings": {}}
     start = time.perf_counter()
+    if config.table_contact:
+        points = np.vstack([points, table_contact_points(points, gravity_direction(rotation_in))])
     try:
         planner = RegraspPlanner(points, types, rng, config.planner,
                                  extra_downs=gravity_direction(rotation_in)[None])
