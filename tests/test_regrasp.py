@@ -226,6 +226,16 @@ def test_oracle_types_of_a_pin_are_one_lying_type_with_its_axis():
     # Any roll of the lying pin is that type: no other type is within 30° of it.
     assert all(t.angle_to(lying.down) > np.deg2rad(30) for t in types[1:])
 
+
+def test_oracle_types_of_a_thin_walled_bush_are_its_side_and_both_ends():
+    bush = make_part("bush", 0, "test")          # flanged, 49 mm across, thin walls
+    types = oracle_types(bush)
+    assert len(types) == 3 and all(t.axis is not None for t in types)
+    # On each end, and lying on its side (tilted by the flange): every roll one type.
+    angles = sorted(float(np.rad2deg(angle_between(t.down, t.axis))) for t in types)
+    assert angles[0] < 5 and 45 < angles[1] < 135 and angles[2] > 175
+
+
 @pytest.mark.slow
 def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
     """Execution: the arm really picks, carries and places; the object ends flipped."""

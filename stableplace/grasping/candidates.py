@@ -40,7 +40,7 @@ class GraspConfig:
     #: the fingertips can reach the sides without touching the table.
     depths: tuple[float, ...] = (0.0, 0.005)
     normal_neighbours: int = 16
-    probe_points: int = 400        # cloud points the hand's boxes are checked against
+    probe_points: int = 400        # cloud points the hand model is checked against
 
 
 @dataclass(frozen=True)
@@ -193,7 +193,7 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
                   config: GraspConfig | None = None, downs: np.ndarray | None = None
                   ) -> list[Grasp]:
     """Antipodal grasp candidates from an object-frame cloud (its normals are estimated,
-    oriented away from the centroid), pruned by the box model of the hand against the
+    oriented away from the centroid), pruned by the model of the hand against the
     cloud: the open hand must hold no cloud point, and the contacts must be the outermost
     points under the finger pads (else the fingers would close on something else).
 

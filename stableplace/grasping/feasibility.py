@@ -5,7 +5,8 @@ order (cheapest first, each stage counted in :class:`FeasibilityReport`):
 
 1. its approach direction points down by at least ``90° − max_tilt`` (else the hand would
    come from under the table's horizon);
-2. the box model of the hand, open to the grasp's width + 2 cm, (:mod:`stableplace.grasping.hand`) stays above the table;
+2. the model of the hand (palm and wrist boxes, the fingers' collision hulls), open to
+   the grasp's width + 2 cm (:mod:`stableplace.grasping.hand`), stays above the table;
 3. inverse kinematics reaches the TCP pose within joint limits (random restarts, checked by
    forward kinematics, :meth:`Scene.solve_ik`);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
@@ -33,7 +34,7 @@ from stableplace.regrasp.scene import Scene, tcp_pose_for
 @dataclass(frozen=True)
 class FeasibilityConfig:
     max_tilt_deg: float = 80.0          # approach angle from straight down
-    table_clearance: float = 0.0        # hand boxes above the table (pre-filter), metres
+    table_clearance: float = 0.0        # hand model above the table (pre-filter), metres
     approach_distance: float = 0.08
     lift_height: float = 0.10
     ik_restarts: int = 1                # random restarts after the seeds and HOME

@@ -156,6 +156,10 @@ def _turn_down_to(rotation: np.ndarray, down: np.ndarray) -> np.ndarray:
     return turn @ rotation
 
 
+#: Mesh surface samples the axis of a body of revolution is searched on (oracle types).
+ORACLE_AXIS_SAMPLES = 6000
+
+
 def oracle_types(obj, min_probability: float = 0.02, axis_merge_deg: float = 10.0
                  ) -> list[PlacementType]:
     """Types from the true mesh (quasi-static stable poses of the hull with the mesh's centre
@@ -176,8 +180,12 @@ def oracle_types(obj, min_probability: float = 0.02, axis_merge_deg: float = 10.
         obj.hull, center_mass=obj.com, threshold=0.0)
     types = [PlacementType(index, t[:3, :3], float(t[2, 3]), float(p))
              for index, (t, p) in enumerate(zip(transforms, probabilities))]
-    samples, _ = trimesh.sample.sample_surface(obj.mesh, 4000, seed=0)
-    found = revolution_axis(np.asarray(samples), np.random.default_rng(0))
+    # Dense samples: PCA normals need neighbourhoods within one wall, and a thin-walled
+    # bush's walls are a few mm apart (with 2000 points its axis went unfound and its
+    # round side stayed split into facets, each below the threshold).
+    samples, _ = trimesh.sample.sample_surface(obj.mesh, ORACLE_AXIS_SAMPLES, seed=0)
+    found = revolution_axis(np.asarray(samples), np.random.default_rng(0),
+                            max_points=ORACLE_AXIS_SAMPLES)
     if found is not None and axis_merge_deg > 0:
         types = merge_by_axis(types, found.direction, np.deg2rad(axis_merge_deg))
     kept = sorted((t for t in types if t.score >= min_probability), key=lambda t: -t.score)
