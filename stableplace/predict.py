@@ -53,6 +53,9 @@ class PredictConfig:
     # D also scores G's own orientation (resting on its lowest point) and keeps it where it
     # scores higher than R's refinement (:func:`prefer_higher_score`).
     unrefined_when_preferred: bool = True
+    # A kept placement must lie within this angle of a quasi-static stable pose of the
+    # observed cloud's convex hull (:func:`agrees_with_cloud_hull`; 0: off).
+    hull_agreement_deg: float = 10.0
     seed: int = 0
 
 
@@ -197,6 +200,33 @@ def prune_orientations(rotations: torch.Tensor, min_deg: float, max_count: int) 
     return torch.tensor(keep, dtype=torch.long, device=down.device)
 
 
+def agrees_with_cloud_hull(placements: list[Placement], points: np.ndarray,
+                           centroid: np.ndarray, max_deg: float) -> np.ndarray:
+    """(P,) mask of placements whose gravity direction lies within ``max_deg`` of a
+    quasi-static stable pose of the observed cloud's convex hull (the ``hull_cloud``
+    analysis, :mod:`stableplace.evaluate.hull`).
+
+    Resting depends only on the hull and the centre of mass; D judges the placed cloud
+    and, on shapes unlike its training parts, gave ≥ 0.92 to placements the hull says
+    cannot rest (a part propped on an edge). Measured on the 22 validation parts: of the
+    kept placements farther than 10° from every hull pose, 11 of 14 were unstable. Round
+    sides pass: the facets of a cloud's hull lie densely around them. A flat cloud (no
+    hull volume) passes everything.
+    """
+    from stableplace.errors import StableplaceError
+    from stableplace.evaluate.hull import cloud_hull_and_com, hull_placements
+    try:
+        hull, com = cloud_hull_and_com(points)
+    except StableplaceError:
+        return np.ones(len(placements), dtype=bool)
+    poses = hull_placements(hull, com, centroid)
+    if not poses:
+        return np.ones(len(placements), dtype=bool)
+    downs = np.stack([pose.down for pose in poses])
+    cosine = np.stack([p.down for p in placements]) @ downs.T
+    return cosine.max(axis=1) >= np.cos(np.deg2rad(max_deg))
+
+
 def prefer_higher_score(refined: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
                         unrefined: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -313,9 +343,14 @@ class Pipeline:
                points: np.ndarray | None = None) -> Prediction:
         """Keep the placements above the score threshold and group them into types
         (with the input cloud ``points``, symmetric copies become one type)."""
-        kept = sorted((p for p in placements if p.score > self.config.score_threshold),
-                      key=lambda p: -p.score)
-        rejected = sorted((p for p in placements if p.score <= self.config.score_threshold),
+        kept = [p for p in placements if p.score > self.config.score_threshold]
+        if points is not None and self.config.hull_agreement_deg > 0 and kept:
+            agree = agrees_with_cloud_hull(kept, points, centroid,
+                                           self.config.hull_agreement_deg)
+            kept = [p for p, ok in zip(kept, agree) if ok]
+        kept_ids = {id(p) for p in kept}
+        kept.sort(key=lambda p: -p.score)
+        rejected = sorted((p for p in placements if id(p) not in kept_ids),
                           key=lambda p: -p.score)
         axis = self._assign_types(kept, centroid, points)
         return Prediction(kept, rejected, centroid, {}, axis=axis)

@@ -258,3 +258,29 @@ def test_a_half_seen_pins_rolls_are_one_type_by_its_axis(untrained):
     assert Pipeline(untrained).select(
         [Placement(r, np.zeros(3), s, -1, r) for r, s in zip(rotations, [0.99, 0.98, 0.97])],
         box.mean(axis=0), box).axis is None
+
+
+def test_placements_off_every_hull_pose_of_the_cloud_disagree_with_it():
+    """A box cloud: resting on any face agrees with its hull; tilted 30° onto an edge,
+    or 12° off a face, it does not; within 10° of a face it does."""
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.predict import Placement, agrees_with_cloud_hull
+    rng = np.random.default_rng(0)
+    size = np.array([0.04, 0.03, 0.02])
+    points = rng.uniform(-size / 2, size / 2, (3000, 3))
+    axis = rng.integers(0, 3, len(points))
+    points[np.arange(len(points)), axis] = np.sign(rng.standard_normal(len(points))) * \
+        size[axis] / 2
+    centroid = points.mean(axis=0)
+
+    def placement(rotvec_deg):
+        rotation = Rotation.from_rotvec(np.deg2rad(rotvec_deg)).as_matrix()
+        return Placement(rotation, np.zeros(3), 1.0, -1, rotation)
+
+    faces = [placement([0, 0, 0]), placement([90, 0, 0]), placement([0, 90, 0]),
+             placement([180, 0, 0])]
+    off = [placement([30, 0, 0]), placement([0, 45, 0]), placement([12, 0, 0])]
+    near = [placement([7, 0, 0]), placement([90, 0, 6])]
+    agree = agrees_with_cloud_hull(faces + off + near, points, centroid, 10.0)
+    assert agree.tolist() == [True] * 4 + [False] * 3 + [True] * 2

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,6 @@ def table_contact_points(points: np.ndarray, down: np.ndarray, band: float = 0.0
         points: (N, 3) object-frame cloud.
         down: object-frame gravity direction of the observed placement.
     """
-    from scipy.spatial import cKDTree
     down = np.asarray(down, dtype=float) / np.linalg.norm(down)
     helper = np.eye(3)[int(np.argmin(np.abs(down)))]
     e1 = np.cross(down, helper)

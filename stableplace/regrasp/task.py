@@ -161,8 +161,10 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
               "observed_type": next((t.id for t in types if t.id not in predicted_ids), None),
               "timings": {}}
     start = time.perf_counter()
-    if config.table_contact:
-        points = np.vstack([points, table_contact_points(points, gravity_direction(rotation_in))])
+    bottom = (table_contact_points(points, gravity_direction(rotation_in))
+              if config.table_contact else np.zeros((0, 3)))
+    points = np.vstack([points, bottom])
+    result["table_contact_points"] = len(bottom)
     try:
         planner = RegraspPlanner(points, types, rng, config.planner,
                                  extra_downs=gravity_direction(rotation_in)[None])
