@@ -211,7 +211,8 @@ def agrees_with_cloud_hull(placements: list[Placement], points: np.ndarray,
     cannot rest (a part propped on an edge). Measured on the 22 validation parts: of the
     kept placements farther than 10° from every hull pose, 11 of 14 were unstable. Round
     sides pass: the facets of a cloud's hull lie densely around them. A flat cloud (no
-    hull volume) passes everything.
+    hull volume) passes everything. (:meth:`Pipeline.select` keeps D's placements when
+    none agrees.)
     """
     from stableplace.errors import StableplaceError
     from stableplace.evaluate.hull import cloud_hull_and_com, hull_placements
@@ -347,7 +348,10 @@ class Pipeline:
         if points is not None and self.config.hull_agreement_deg > 0 and kept:
             agree = agrees_with_cloud_hull(kept, points, centroid,
                                            self.config.hull_agreement_deg)
-            kept = [p for p, ok in zip(kept, agree) if ok]
+            # A veto, never the last word: with none agreeing, D's placements stay (the
+            # partial cloud's hull can lack the face a part rests on).
+            if agree.any():
+                kept = [p for p, ok in zip(kept, agree) if ok]
         kept_ids = {id(p) for p in kept}
         kept.sort(key=lambda p: -p.score)
         rejected = sorted((p for p in placements if id(p) not in kept_ids),

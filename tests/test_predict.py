@@ -284,3 +284,25 @@ def test_placements_off_every_hull_pose_of_the_cloud_disagree_with_it():
     near = [placement([7, 0, 0]), placement([90, 0, 6])]
     agree = agrees_with_cloud_hull(faces + off + near, points, centroid, 10.0)
     assert agree.tolist() == [True] * 4 + [False] * 3 + [True] * 2
+
+
+def test_select_drops_placements_off_the_cloud_hull_unless_none_is_on_it(untrained,
+                                                                          box_cloud):
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.predict import Placement
+
+    def placements(*degrees):
+        rotations = [Rotation.from_rotvec(np.deg2rad([d, 0, 0])).as_matrix() for d in degrees]
+        return [Placement(r, np.zeros(3), 0.99 - 0.01 * k, -1, r)
+                for k, r in enumerate(rotations)]
+
+    points, centroid = box_cloud.points, box_cloud.points.mean(axis=0)
+    pipeline = Pipeline(untrained)
+    prediction = pipeline.select(placements(0, 30, 90), centroid, points)
+    assert [round(p.score, 2) for p in prediction.placements] == [0.99, 0.97]
+    assert [round(p.score, 2) for p in prediction.rejected] == [0.98]     # propped at 30°
+    # Nothing on a hull pose: the veto keeps D's placements rather than none.
+    assert len(pipeline.select(placements(30, 45), centroid, points).placements) == 2
+    off = Pipeline(untrained, PredictConfig(hull_agreement_deg=0.0))
+    assert len(off.select(placements(0, 30, 90), centroid, points).placements) == 3
