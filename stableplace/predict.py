@@ -82,7 +82,7 @@ class Placement:
 @dataclass
 class Prediction:
     placements: list[Placement]          # kept placements, by decreasing score
-    rejected: list[Placement]            # below the threshold, by decreasing score
+    rejected: list[Placement]            # below the threshold or off the hull; best first
     centroid: np.ndarray
     timings: dict[str, float]
     input_points: np.ndarray | None = field(default=None, repr=False)  # the world-frame cloud
@@ -342,7 +342,8 @@ class Pipeline:
 
     def select(self, placements: list[Placement], centroid: np.ndarray,
                points: np.ndarray | None = None) -> Prediction:
-        """Keep the placements above the score threshold and group them into types
+        """Keep the placements above the score threshold that agree with the cloud's hull
+        (:func:`agrees_with_cloud_hull`, needs ``points``) and group them into types
         (with the input cloud ``points``, symmetric copies become one type)."""
         kept = [p for p in placements if p.score > self.config.score_threshold]
         if points is not None and self.config.hull_agreement_deg > 0 and kept:

@@ -28,8 +28,9 @@ def prediction_section(report: HtmlReport, prediction, images: Path, obj=None,
     from stableplace.predict import placed_object_pose
     section = report.section("Predicted placement types", "placements")
     types = prediction.types()
-    section.paragraph(f"{len(prediction.placements)} placements kept (score > threshold) in "
-                      f"{len(types)} types; {len(prediction.rejected)} rejected by D.")
+    section.paragraph(f"{len(prediction.placements)} placements kept (score > threshold, on "
+                      f"a stable pose of the cloud's hull) in {len(types)} types; "
+                      f"{len(prediction.rejected)} rejected.")
     verified = dict(zip(map(id, prediction.placements), stable)) if stable else {}
     rows = []
     for entry in types:
