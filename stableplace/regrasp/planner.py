@@ -30,19 +30,19 @@ from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, p
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import PlacementType, closest_type
 from stableplace.regrasp.scene import Scene
-from stableplace.regrasp.support import com_estimate, support_of
+from stableplace.regrasp.support import Support, com_estimate, support_of
 
 INIT_GROUP = "initial"
 
 
-def placement_quality(placement_type: PlacementType, points: np.ndarray, com: np.ndarray,
+def placement_quality(placement_type: PlacementType, support: Support,
                       full_tip_deg: float = 10.0) -> float:
     """How good a place to put the part down a type is, in [0, 1]: its score (s_D for
     predicted types; trimesh's pose probability for oracle ones) times
-    min(1, tipping angle / ``full_tip_deg``), the tipping angle estimated from the cloud
-    (:mod:`stableplace.regrasp.support`). Narrow supports are where releases fail; the
-    planner prefers good placements among equally short plans."""
-    support = support_of(points, com, placement_type.rotation)
+    min(1, tipping angle / ``full_tip_deg``), the tipping angle of its ``support``
+    estimated from the cloud (:func:`stableplace.regrasp.support.support_of`). Narrow
+    supports are where releases fail; the planner prefers good placements among equally
+    short plans."""
     wide = float(np.clip(support.tip_angle / np.deg2rad(full_tip_deg), 0.0, 1.0))
     return float(np.clip(placement_type.score, 0.0, 1.0)) * wide
 
@@ -132,11 +132,11 @@ class RegraspPlanner:
         self.masks = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
                       for t in types}
         com = com_estimate(self.points)
-        self.quality = {t.id: placement_quality(t, self.points, com) for t in types}
+        supports = {t.id: support_of(self.points, com, t.rotation) for t in types}
+        self.quality = {t.id: placement_quality(t, supports[t.id]) for t in types}
         #: Types the cloud says the part cannot rest in (centre of mass outside the
         #: support): never planned through, only started from or aimed at.
-        self.cannot_rest = {t.id for t in types
-                            if support_of(self.points, com, t.rotation).margin < 0}
+        self.cannot_rest = {k for k, support in supports.items() if support.margin < 0}
         self._nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
