@@ -25,6 +25,10 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 
+#: Cloud points this close to the lowest one are the part's contact with the table.
+SUPPORT_BAND = 0.0012
+
+
 @dataclass(frozen=True)
 class Support:
     margin: float
@@ -55,7 +59,7 @@ def com_estimate(points: np.ndarray) -> np.ndarray:
 
 
 def support_of(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
-               band: float = 0.0012) -> Support:
+               band: float = SUPPORT_BAND) -> Support:
     """Support polygon and tipping margin of the cloud ``points`` (object frame) placed
     with ``rotation`` (object → world); the xy position does not matter."""
     world = points @ np.asarray(rotation).T
@@ -76,7 +80,7 @@ def support_of(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     return Support(margin, float(np.arctan2(margin, height)), normal, float(min(widths)))
 
 
-def table_contact_points(points: np.ndarray, down: np.ndarray, band: float = 0.0012,
+def table_contact_points(points: np.ndarray, down: np.ndarray, band: float = SUPPORT_BAND,
                          spacing: float | None = None) -> np.ndarray:
     """Object-frame points on the face the part rests on in its observed placement.
 
