@@ -25,6 +25,7 @@ from stableplace.dataset.types import (DEFAULT_BANDWIDTH, ShapeComparer, cluster
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.revolution import RevolutionAxis, revolution_axis
+from stableplace.geometry.stable_poses import HullPose, cloud_hull_poses
 from stableplace.models.losses import refined_plane_vector
 from stableplace.weights import LearnedStages, load_pipeline
 
@@ -56,6 +57,10 @@ class PredictConfig:
     # A kept placement must lie within this angle of a quasi-static stable pose of the
     # observed cloud's convex hull (:func:`agrees_with_cloud_hull`; 0: off).
     hull_agreement_deg: float = 10.0
+    # D also scores the most probable stable poses of the cloud's hull, each resting on the
+    # cloud's lowest point, as candidates beside G's (:meth:`Pipeline.hull_candidates`;
+    # 0: none).
+    hull_proposals: int = 32
     seed: int = 0
 
 
@@ -67,6 +72,7 @@ class Placement:
     type: int                # −1 for placements below the threshold
     generated: np.ndarray = field(repr=False)  # G's rotation before refinement
     cluster: int = -1        # gravity-direction cluster; a type holds one or more
+    origin: str = "generator"   # or "hull": a stable pose of the cloud's hull D scored
 
     @property
     def down(self) -> np.ndarray:
@@ -76,7 +82,8 @@ class Placement:
     def to_dict(self) -> dict:
         return {"rotation": np.round(self.rotation, 8).tolist(),
                 "position": np.round(self.position, 8).tolist(),
-                "score": round(float(self.score), 6), "type": int(self.type)}
+                "score": round(float(self.score), 6), "type": int(self.type),
+                "origin": self.origin}
 
 
 @dataclass
@@ -200,27 +207,20 @@ def prune_orientations(rotations: torch.Tensor, min_deg: float, max_count: int) 
     return torch.tensor(keep, dtype=torch.long, device=down.device)
 
 
-def agrees_with_cloud_hull(placements: list[Placement], points: np.ndarray,
-                           centroid: np.ndarray, max_deg: float) -> np.ndarray:
-    """(P,) mask of placements whose gravity direction lies within ``max_deg`` of a
-    quasi-static stable pose of the observed cloud's convex hull (the ``hull_cloud``
-    analysis, :mod:`stableplace.evaluate.hull`).
+def agrees_with_cloud_hull(placements: list[Placement], poses: list[HullPose],
+                           max_deg: float) -> np.ndarray:
+    """(P,) mask of placements whose gravity direction lies within ``max_deg`` of one of
+    ``poses``, the quasi-static stable poses of the observed cloud's convex hull
+    (:func:`stableplace.geometry.stable_poses.cloud_hull_poses`).
 
     Resting depends only on the hull and the centre of mass; D judges the placed cloud
     and, on shapes unlike its training parts, gave ≥ 0.92 to placements the hull says
     cannot rest (a part propped on an edge). Measured on the 22 validation parts: of the
     kept placements farther than 10° from every hull pose, 11 of 14 were unstable. Round
-    sides pass: the facets of a cloud's hull lie densely around them. A flat cloud (no
-    hull volume) passes everything. (:meth:`Pipeline.select` keeps D's placements when
-    none agrees.)
+    sides pass: the facets of a cloud's hull lie densely around them. Without poses (a
+    flat cloud has no hull volume) everything passes. (:meth:`Pipeline.select` keeps D's
+    placements when none agrees.)
     """
-    from stableplace.errors import StableplaceError
-    from stableplace.evaluate.hull import cloud_hull_and_com, hull_placements
-    try:
-        hull, com = cloud_hull_and_com(points)
-    except StableplaceError:
-        return np.ones(len(placements), dtype=bool)
-    poses = hull_placements(hull, com, centroid)
     if not poses:
         return np.ones(len(placements), dtype=bool)
     downs = np.stack([pose.down for pose in poses])
@@ -322,7 +322,11 @@ class Pipeline:
         timings["discriminate"] = time.perf_counter() - start
         start = time.perf_counter()
         placements = self.placements(generated, total, translation, scores, centroid, radius)
-        prediction = self.select(placements, centroid, cloud.points)
+        poses = self.hull_poses(cloud.points, centroid)
+        placements += self.hull_candidates(points, poses, centroid, radius)
+        timings["hull"] = time.perf_counter() - start
+        start = time.perf_counter()
+        prediction = self.select(placements, centroid, cloud.points, poses)
         timings["types"] = time.perf_counter() - start
         prediction.timings = timings
         prediction.input_points = cloud.points
@@ -340,15 +344,48 @@ class Pipeline:
                                                         scores.cpu().numpy(),
                                                         generated.cpu().numpy())]
 
+    def hull_poses(self, points: np.ndarray, centroid: np.ndarray) -> list[HullPose]:
+        """The cloud hull's stable poses, if the agreement or the proposals use them."""
+        if self.config.hull_agreement_deg <= 0 and self.config.hull_proposals <= 0:
+            return []
+        return cloud_hull_poses(points, centroid)
+
+    @torch.no_grad()
+    def hull_candidates(self, points: torch.Tensor, poses: list[HullPose],
+                        centroid: np.ndarray, radius: float,
+                        discriminator: torch.nn.Module | None = None) -> list[Placement]:
+        """The ``config.hull_proposals`` most probable hull poses as candidates: turned like
+        one of G's outputs, resting on the sampled cloud's lowest point, scored by D
+        (``discriminator``, default the pipeline's). ``points``: the normalised input.
+
+        G puts most of its outputs on the observed type (a square nut: 769 of 1024 on one
+        side, 5 on the other) and D's threshold keeps few of the rest on unfamiliar shapes;
+        the hull's faces are the shape's other candidate rests, and D still decides.
+        """
+        poses = poses[:max(self.config.hull_proposals, 0)]
+        if not poses:
+            return []
+        rotations = torch.as_tensor(np.stack([pose.rotation for pose in poses]),
+                                    dtype=torch.float32, device=points.device)
+        total, translation, placed = self.place(points, rotations, refine=False)
+        scores = self.score(placed, discriminator)
+        out = self.placements(rotations, total, translation, scores, centroid, radius)
+        for placement in out:
+            placement.origin = "hull"
+        return out
+
     def select(self, placements: list[Placement], centroid: np.ndarray,
-               points: np.ndarray | None = None) -> Prediction:
+               points: np.ndarray | None = None, poses: list[HullPose] | None = None
+               ) -> Prediction:
         """Keep the placements above the score threshold that agree with the cloud's hull
-        (:func:`agrees_with_cloud_hull`, needs ``points``) and group them into types
-        (with the input cloud ``points``, symmetric copies become one type)."""
+        (:func:`agrees_with_cloud_hull`; its ``poses`` are computed from ``points`` when
+        not given) and group them into types (with the input cloud ``points``, symmetric
+        copies become one type)."""
         kept = [p for p in placements if p.score > self.config.score_threshold]
         if points is not None and self.config.hull_agreement_deg > 0 and kept:
-            agree = agrees_with_cloud_hull(kept, points, centroid,
-                                           self.config.hull_agreement_deg)
+            if poses is None:
+                poses = cloud_hull_poses(points, centroid)
+            agree = agrees_with_cloud_hull(kept, poses, self.config.hull_agreement_deg)
             # A veto, never the last word: with none agreeing, D's placements stay (the
             # partial cloud's hull can lack the face a part rests on).
             if agree.any():

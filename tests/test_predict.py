@@ -265,6 +265,7 @@ def test_placements_off_every_hull_pose_of_the_cloud_disagree_with_it():
     or 12° off a face, it does not; within 10° of a face it does."""
     from scipy.spatial.transform import Rotation
 
+    from stableplace.geometry.stable_poses import cloud_hull_poses
     from stableplace.predict import Placement, agrees_with_cloud_hull
     rng = np.random.default_rng(0)
     size = np.array([0.04, 0.03, 0.02])
@@ -282,8 +283,12 @@ def test_placements_off_every_hull_pose_of_the_cloud_disagree_with_it():
              placement([180, 0, 0])]
     off = [placement([30, 0, 0]), placement([0, 45, 0]), placement([12, 0, 0])]
     near = [placement([7, 0, 0]), placement([90, 0, 6])]
-    agree = agrees_with_cloud_hull(faces + off + near, points, centroid, 10.0)
+    poses = cloud_hull_poses(points, centroid)
+    agree = agrees_with_cloud_hull(faces + off + near, poses, 10.0)
     assert agree.tolist() == [True] * 4 + [False] * 3 + [True] * 2
+    # A flat cloud has no hull poses and vetoes nothing.
+    assert cloud_hull_poses(points * [1, 1, 0], centroid) == []
+    assert agrees_with_cloud_hull(off, [], 10.0).all()
 
 
 def test_select_drops_placements_off_the_cloud_hull_unless_none_is_on_it(untrained,

@@ -154,6 +154,14 @@ class MethodRunner:
             return gravity_directions(raw).cpu().numpy() @ rotation_in   # R_inᵀ u per row
 
         scored: dict[tuple, torch.Tensor] = {}   # (generator, refine, D) → s_D, shared
+        poses = base.hull_poses(cloud.points, centroid)
+        from_hull: dict[str, list[Placement]] = {}   # D → the hull poses it scored
+
+        def hull_candidates(judge: str) -> list[Placement]:
+            if judge not in from_hull:
+                from_hull[judge] = base.hull_candidates(points, poses, centroid, radius,
+                                                        self.models[judge])
+            return [replace(p) for p in from_hull[judge]]   # select() numbers their types
 
         def scores_of(generator: str | None, refine: bool, discriminator: str) -> torch.Tensor:
             key = (generator, refine, discriminator)
@@ -181,8 +189,9 @@ class MethodRunner:
                 order = rng.permutation(len(placements))[:self.select]
                 selected = [placements[i] for i in order]
             else:
-                selected = select_by_type(pipeline.select(placements, centroid,
-                                                          cloud.points).placements,
+                candidates_all = placements + hull_candidates(judge)
+                selected = select_by_type(pipeline.select(candidates_all, centroid,
+                                                          cloud.points, poses).placements,
                                           self.select)
             extra = {"candidates": len(placements)}
             if method in ("ours", "d_pn2"):
