@@ -270,6 +270,9 @@ def evaluate_command(
         weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
                                                           "(default: the bundled weights)."),
         seed: int = typer.Option(0, help="Seed of the initial placements and the noises."),
+        hull_proposals: Optional[int] = typer.Option(
+            None, help="Stable poses of the cloud's hull that D also scores (default: the "
+                       "pipeline's 32; 0: G's candidates alone, the paper's pipeline)."),
         workers: int = _workers_option(),
         executor: str = _executor_option(),
         address: Optional[str] = _address_option(),
@@ -286,11 +289,13 @@ def evaluate_command(
     if min(select, noises, workers, objects_per_category) < 1:
         raise StableplaceError("--select, --noises, --workers and --objects-per-category "
                                "must be positive")
+    if hull_proposals is not None and hull_proposals < 0:
+        raise StableplaceError("--hull-proposals must be 0 or more")
     run_on = Executor(executor, workers, address)
     records = ground_truth(objects, out / "ground_truth", objects_per_category,
                            executor=run_on, show_progress=not quiet)
     config = EvaluationConfig(tuple(chosen), select, noises, seed,
-                              str(weights) if weights else None)
+                              str(weights) if weights else None, hull_proposals)
     results = evaluate_objects(records, config, out, run_on, show_progress=not quiet)
     summary = write_report(results, chosen, out, {**config.__dict__, "methods": chosen})
     averages = {m: {"accuracy": v["accuracy"], "diversity": v["diversity"]}

@@ -311,3 +311,70 @@ def test_select_drops_placements_off_the_cloud_hull_unless_none_is_on_it(untrain
     assert len(pipeline.select(placements(30, 45), centroid, points).placements) == 2
     off = Pipeline(untrained, PredictConfig(hull_agreement_deg=0.0))
     assert len(off.select(placements(0, 30, 90), centroid, points).placements) == 3
+
+
+def test_hull_candidates_rest_each_stable_face_of_the_cloud_on_the_table(untrained, box_cloud):
+    """A box cloud's hull has 6 stable faces; capped at 4 proposals, the 4 most probable
+    are placed with their gravity direction unchanged and their lowest point on z = 0."""
+    from itertools import product
+
+    from stableplace.geometry.stable_poses import cloud_hull_poses
+    corners = np.array(list(product((-1, 1), repeat=3))) * [0.01, 0.015, 0.025]
+    box_cloud = PointCloud(np.vstack([box_cloud.points, corners + [0.3, -0.1, 0.025]]))
+    points, centroid = box_cloud.points, box_cloud.points.mean(axis=0)
+    poses = cloud_hull_poses(points, centroid)
+    assert len(poses) == 6
+    assert [p.probability for p in poses] == sorted((p.probability for p in poses),
+                                                    reverse=True)
+    pipeline = Pipeline(untrained, PredictConfig(hull_proposals=4))
+    normalised, centroid_n, radius = pipeline.normalised_input(box_cloud)
+    candidates = pipeline.hull_candidates(normalised, poses, centroid_n, radius)
+    assert len(candidates) == 4 and {c.origin for c in candidates} == {"hull"}
+    for candidate, pose in zip(candidates, poses):
+        assert np.degrees(np.arccos(np.clip(candidate.down @ pose.down, -1, 1))) < 1e-3
+        placed = (points - centroid_n) @ candidate.rotation.T + candidate.position
+        assert abs(placed[:, 2].min()) < 1e-3        # the sampled points decide the rest
+        assert 0.0 <= candidate.score <= 1.0
+    none = Pipeline(untrained, PredictConfig(hull_proposals=0))
+    assert none.hull_candidates(normalised, poses, centroid_n, radius) == []
+
+
+def test_predict_keeps_hull_candidates_only_when_d_scores_them_above_the_threshold(
+        untrained, box_cloud):
+    """With the threshold at 0 (and no hull veto on the untrained G's outputs) every
+    candidate D scored passes, hull ones included; at 1 none does (the proposals are
+    candidates for D, not placements in their own right)."""
+    generous = Pipeline(untrained, PredictConfig(noises=32, score_threshold=0.0,
+                                                 hull_agreement_deg=0.0))
+    origins = {p.origin for p in generous.predict(box_cloud).placements}
+    assert origins == {"generator", "hull"}
+    strict = Pipeline(untrained, PredictConfig(noises=32, score_threshold=1.0))
+    prediction = strict.predict(box_cloud)
+    assert prediction.placements == []
+    from stableplace.geometry.stable_poses import cloud_hull_poses
+    poses = cloud_hull_poses(box_cloud.points, box_cloud.points.mean(axis=0))
+    assert sum(p.origin == "hull" for p in prediction.rejected) == len(poses) >= 6
+
+
+def test_rescue_keeps_doubted_hull_rests_that_no_kept_placement_covers():
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.predict import Placement, rescue_uncovered_hull_rests
+
+    def placement(degrees, score, origin="hull"):
+        rotation = Rotation.from_rotvec(np.deg2rad([degrees, 0, 0])).as_matrix()
+        return Placement(rotation, np.zeros(3), score, -1, rotation, origin=origin)
+
+    kept = [placement(0, 0.95, "generator")]
+    covered = placement(5, 0.8)              # beside the kept one
+    uncovered = placement(90, 0.7)           # a rest only the hull saw
+    beside_rescued = placement(95, 0.6)      # covered by the one rescued before it
+    too_doubtful = placement(180, 0.4)       # under the low threshold
+    not_hull = placement(180, 0.8, "generator")
+    candidates = [covered, beside_rescued, too_doubtful, not_hull, uncovered]
+    assert rescue_uncovered_hull_rests(kept, candidates, 0.5, 0.92, 15.0) == [uncovered]
+    # With the low threshold at the high one nothing is rescued.
+    assert rescue_uncovered_hull_rests(kept, candidates, 0.92, 0.92, 15.0) == []
+    # Nothing kept: the best doubted hull rest and the ones apart from it.
+    assert rescue_uncovered_hull_rests([], candidates, 0.5, 0.92, 15.0) == [covered,
+                                                                            uncovered]

@@ -200,5 +200,9 @@ class MethodRunner:
         return outputs
 
 
-def prediction_config(noises: int, seed: int) -> PredictConfig:
-    return replace(PredictConfig(), noises=noises, seed=seed)
+def prediction_config(noises: int, seed: int, hull_proposals: int | None = None
+                      ) -> PredictConfig:
+    """The pipeline's settings with the evaluation's noises and seed; ``hull_proposals``
+    (None: the pipeline's default) 0 gives the paper's candidates, G's alone."""
+    config = replace(PredictConfig(), noises=noises, seed=seed)
+    return config if hull_proposals is None else replace(config, hull_proposals=hull_proposals)

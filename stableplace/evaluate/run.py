@@ -36,6 +36,7 @@ class EvaluationConfig:
     noises: int = 1024
     seed: int = 0
     weights: str | None = None
+    hull_proposals: int | None = None   # None: the pipeline's default (PredictConfig)
 
 
 def object_rng(seed: int, name: str) -> np.random.Generator:
@@ -49,7 +50,7 @@ def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
     from stableplace.sim.world import World
     methods = list(methods or config.methods)
     runner = runner or MethodRunner(methods, _weights(config), prediction_config(
-        config.noises, config.seed), config.select)
+        config.noises, config.seed, config.hull_proposals), config.select)
     rng = object_rng(config.seed, record.obj.name)
     index = int(rng.integers(record.observation_count))
     cloud, rotation_in, position_in = record.observation(index)
@@ -126,7 +127,8 @@ def _worker_init(config: EvaluationConfig) -> None:
     import torch
     torch.set_num_threads(1)
     _WORKER["runner"] = MethodRunner(list(config.methods), _weights(config),
-                                     prediction_config(config.noises, config.seed),
+                                     prediction_config(config.noises, config.seed,
+                                                       config.hull_proposals),
                                      config.select)
 
 
