@@ -149,7 +149,8 @@ def test_evaluate_cli_writes_metrics_tables_and_figures(tiny_dataset, weights_fo
 def test_evaluate_cli_rejects_unknown_methods_and_missing_objects(tmp_path):
     base = [sys.executable, "-m", "stableplace", "evaluate", "-o", str(tmp_path / "e")]
     for extra, message in [(["--methods", "ours,nope"], "unknown method"),
-                           (["--objects", str(tmp_path / "missing.obj")], "no such file")]:
+                           (["--objects", str(tmp_path / "missing.obj")], "no such file"),
+                           (["--hull-proposals", "-1"], "--hull-proposals")]:
         result = subprocess.run(base + extra, capture_output=True, text=True)
         assert result.returncode == 2 and message in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
