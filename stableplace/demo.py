@@ -38,7 +38,8 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     from stableplace.observation import initial_placement
     from stableplace.predict import Pipeline, PredictConfig, verify
     from stableplace.regrasp.placements import predicted_types
-    from stableplace.regrasp.task import REGRASP_DUPLICATE_DEG, run_regrasp
+    from stableplace.regrasp.task import (REGRASP_DUPLICATE_DEG, REGRASP_RESCUE_THRESHOLD,
+                                          run_regrasp)
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
     out = Path(out)
@@ -53,9 +54,10 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
 
     start = time.perf_counter()
     obj = _load(object_, seed)
-    # The regrasp setting of the de-duplication (see REGRASP_DUPLICATE_DEG).
+    # The regrasp settings of the de-duplication and the rescue (regrasp/task.py).
     pipeline = Pipeline(config=PredictConfig(noises=noises, seed=seed,
-                                             duplicate_deg=REGRASP_DUPLICATE_DEG))
+                                             duplicate_deg=REGRASP_DUPLICATE_DEG,
+                                             hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD))
     rng = np.random.default_rng(seed)
     tries = []
     for attempt in range(MAX_TRIES):

@@ -29,6 +29,11 @@ PLAN_FORMAT = "stableplace-regrasp-plan/1"
 #: intermediate placements a flip goes through are rare outputs of G next to common ones,
 #: and with 10° the demo's T-nut was planned through a placement that tipped over.
 REGRASP_DUPLICATE_DEG = 3.0
+#: Regrasping plans only through placements D is confident of: no rescued hull faces
+#: (``PredictConfig.hull_rescue_threshold`` at 1 turns the rescue off). A wrong
+#: intermediate placement ends a task; a user reading ``predict``'s list can weigh a
+#: doubtful one.
+REGRASP_RESCUE_THRESHOLD = 1.0
 
 
 @dataclass(frozen=True)
@@ -63,8 +68,9 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
                     snap_deg: float = 8.0) -> list[PlacementType]:
     """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
 
-    Predicted types for regrasping differ from ``stableplace predict``'s in three documented
-    ways (docs/regrasp.md), all on the regrasp side only: G's outputs de-duplicated at
+    Predicted types for regrasping differ from ``stableplace predict``'s in four documented
+    ways (docs/regrasp.md), all on the regrasp side only: no rescued hull faces
+    (:data:`REGRASP_RESCUE_THRESHOLD`), G's outputs de-duplicated at
     :data:`REGRASP_DUPLICATE_DEG`, up to ``max_orientations``
     distinct orientations go to R and D (the pipeline's default is 64, a CPU budget: the
     narrow intermediate placements a flip needs, like a T-nut on its long side, are rare
@@ -82,7 +88,7 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     from stableplace.predict import Pipeline, PredictConfig
     pipeline = pipeline or Pipeline(config=PredictConfig(
         noises=noises, seed=seed, max_orientations=max_orientations,
-        duplicate_deg=REGRASP_DUPLICATE_DEG))
+        duplicate_deg=REGRASP_DUPLICATE_DEG, hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD))
     prediction = pipeline.predict(cloud)
     types = predicted_types(prediction, rotation_in, position_in)
     if not types:
