@@ -40,8 +40,10 @@ def main() -> None:
         walls.append(time.perf_counter() - wall)
         cpus.append(time.process_time() - cpu)
         runs.append(prediction.timings)
-    candidates = len(prediction.placements) + len(prediction.rejected)
-    print(f"predict {args.object}: {args.noises} noises -> {candidates} orientations to R and D,"
+    candidates = prediction.placements + prediction.rejected
+    from_hull = sum(p.origin == "hull" for p in candidates)
+    print(f"predict {args.object}: {args.noises} noises -> {len(candidates) - from_hull} "
+          f"orientations to R and D, {from_hull} hull proposals to D,"
           f" {len(prediction.placements)} kept in {len(prediction.types())} types "
           f"({args.threads} threads, median of {args.repeats})")
     for stage in runs[0]:
