@@ -36,10 +36,9 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
              show_progress: bool = True) -> str:
     """Run the demo into ``out``; returns a short human-readable summary."""
     from stableplace.observation import initial_placement
-    from stableplace.predict import Pipeline, PredictConfig, verify
+    from stableplace.predict import Pipeline, verify
     from stableplace.regrasp.placements import predicted_types
-    from stableplace.regrasp.task import (REGRASP_DUPLICATE_DEG, REGRASP_RESCUE_THRESHOLD,
-                                          run_regrasp)
+    from stableplace.regrasp.task import regrasp_predict_config, run_regrasp
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
     out = Path(out)
@@ -54,10 +53,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
 
     start = time.perf_counter()
     obj = _load(object_, seed)
-    # The regrasp settings of the de-duplication and the rescue (regrasp/task.py).
-    pipeline = Pipeline(config=PredictConfig(noises=noises, seed=seed,
-                                             duplicate_deg=REGRASP_DUPLICATE_DEG,
-                                             hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD))
+    pipeline = Pipeline(config=regrasp_predict_config(noises, seed))
     rng = np.random.default_rng(seed)
     tries = []
     for attempt in range(MAX_TRIES):

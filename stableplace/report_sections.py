@@ -29,7 +29,8 @@ def prediction_section(report: HtmlReport, prediction, images: Path, obj=None,
     section = report.section("Predicted placement types", "placements")
     types = prediction.types()
     section.paragraph(f"{len(prediction.placements)} placements kept (score > threshold, on "
-                      f"a stable pose of the cloud's hull) in {len(types)} types; "
+                      f"a stable pose of the cloud's hull, or a hull face D doubts that "
+                      f"nothing else covers) in {len(types)} types; "
                       f"{len(prediction.rejected)} rejected.")
     verified = dict(zip(map(id, prediction.placements), stable)) if stable else {}
     rows = []

@@ -9,7 +9,7 @@ from the plan (a few mm, a few degrees of yaw) therefore does not break the next
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,6 +34,17 @@ REGRASP_DUPLICATE_DEG = 3.0
 #: intermediate placement ends a task; a user reading ``predict``'s list can weigh a
 #: doubtful one.
 REGRASP_RESCUE_THRESHOLD = 1.0
+
+
+def regrasp_predict_config(noises: int, seed: int, max_orientations: int | None = None):
+    """The pipeline's settings with the regrasp side's de-duplication and no rescue
+    (``max_orientations`` None: the pipeline's default); the demo and
+    :func:`placement_types` share it."""
+    from stableplace.predict import PredictConfig
+    config = PredictConfig(noises=noises, seed=seed, duplicate_deg=REGRASP_DUPLICATE_DEG,
+                           hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD)
+    return config if max_orientations is None else replace(config,
+                                                           max_orientations=max_orientations)
 
 
 @dataclass(frozen=True)
@@ -85,10 +96,9 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
         if obj is None:
             raise StableplaceError("oracle placements need the object's mesh")
         return oracle_types(obj)
-    from stableplace.predict import Pipeline, PredictConfig
-    pipeline = pipeline or Pipeline(config=PredictConfig(
-        noises=noises, seed=seed, max_orientations=max_orientations,
-        duplicate_deg=REGRASP_DUPLICATE_DEG, hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD))
+    from stableplace.predict import Pipeline
+    pipeline = pipeline or Pipeline(config=regrasp_predict_config(noises, seed,
+                                                                  max_orientations))
     prediction = pipeline.predict(cloud)
     types = predicted_types(prediction, rotation_in, position_in)
     if not types:
