@@ -133,16 +133,41 @@ def dataset_label_refined(
         address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Label R's own outputs on training objects by simulation: D's hard negatives."""
-    from stableplace.dataset.refined import label_dataset
+    _label_candidates(data, weights, per_object, seed, workers, executor, address, quiet,
+                      "refined")
+
+
+@dataset_app.command("label-hull")
+def dataset_label_hull(
+        data: Path = typer.Argument(..., help="Dataset folder (training objects)."),
+        weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
+                                                          "(default: the bundled weights)."),
+        per_object: int = typer.Option(32, help="Most probable hull poses labelled per "
+                                                "object."),
+        seed: int = typer.Option(0, help="Seed (which observation)."),
+        workers: int = _workers_option(),
+        executor: str = _executor_option(),
+        address: Optional[str] = _address_option(),
+        quiet: bool = typer.Option(False, help="No progress bar.")):
+    """Label the stable poses of the observed cloud's hull (the predictor's hull proposals)
+    on training objects by simulation: D's hard cases on unfamiliar shapes."""
+    _label_candidates(data, weights, per_object, seed, workers, executor, address, quiet,
+                      "hull")
+
+
+def _label_candidates(data: Path, weights: Optional[Path], per_object: int, seed: int,
+                      workers: int, executor: str, address: Optional[str], quiet: bool,
+                      source: str) -> None:
+    from stableplace.dataset.refined import SOURCES, label_dataset
     if min(per_object, workers) < 1:
         raise StableplaceError("--per-object and --workers must be positive")
     run_on = Executor(executor, workers, address)
     if not (data / "manifest.json").is_file():
         raise StableplaceError(f"{data}: not a stableplace dataset folder (no manifest.json)")
-    summary = label_dataset(data, weights, per_object, seed, run_on, not quiet)
+    summary = label_dataset(data, weights, per_object, seed, run_on, not quiet, source)
     share = summary["stable"] / max(summary["placements"], 1)
     typer.echo(f"{summary['labelled']} objects labelled, {summary['placements']} placements, "
-               f"{100 * share:.1f} % stable -> {data / 'refined'}")
+               f"{100 * share:.1f} % stable -> {data / SOURCES[source]}")
 
 
 @dataset_app.command("info")
@@ -326,6 +351,10 @@ def train_command(
         points: int = typer.Option(1024, help="Points per input cloud."),
         refined_share: float = typer.Option(0.0, help="discriminator: share of samples from "
                                             "R's labelled outputs (dataset label-refined)."),
+        hull_share: float = typer.Option(0.0, help="discriminator: share of samples from "
+                                         "the labelled hull poses (dataset label-hull)."),
+        hull_balanced: bool = typer.Option(False, help="discriminator: hull samples half "
+                                           "stable, half not."),
         init_from: Optional[Path] = typer.Option(None, help="Start from the weights of a "
                                                  "trained folder of the same stage."),
         distributed: bool = typer.Option(False, help="One rank of a data-parallel run "
@@ -337,6 +366,8 @@ def train_command(
         threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Train one stage (or a baseline variant) on a dataset."""
+    if min(refined_share, hull_share) < 0 or refined_share + hull_share > 1:
+        raise StableplaceError("--refined-share and --hull-share must be ≥ 0 and sum to ≤ 1")
     import torch
     from tqdm import tqdm
     if threads > 0:
@@ -348,7 +379,9 @@ def train_command(
                          steps_per_epoch=steps_per_epoch, batch_size=batch_size,
                          learning_rate=learning_rate, checkpoint_every=checkpoint_every,
                          seed=seed, device=device,
-                         sizes=SampleSizes(points=points, refined_share=refined_share),
+                         sizes=SampleSizes(points=points, refined_share=refined_share,
+                                           hull_share=hull_share,
+                                           hull_balanced=hull_balanced),
                          init_from=str(init_from) if init_from else None)
     group = None
     if distributed:

@@ -1,13 +1,21 @@
-"""D's hard negatives: R's own outputs on training objects, labelled by simulation.
+"""D's hard cases: the candidates the predictor itself proposes, labelled by simulation.
 
-D must tell stable from unstable among the placements R actually proposes (issue #4,
-paper Sec. IV-A), which look much more alike than random touching placements. For each
-training object the current G and R run on one stored observation; ``count`` of the
-refined placements, drawn at random, are re-simulated (10° / 2 cm) and kept with their
-label, stable or not, as object orientations.
+D must tell stable from unstable among the placements the pipeline actually scores (issue
+#4, paper Sec. IV-A), which look much more alike than random touching placements. Two
+sources, each for one stored observation of every training object, re-simulated (10° /
+2 cm) and kept with their label, stable or not, as object orientations:
 
-Files: ``DATA/refined/<object>.npz`` (``quat`` (K, 4) xyzw object orientations,
-``stable`` (K,) bool), each written atomically, and ``DATA/refined/info.json`` (one entry
+- ``refined``: the current G and R run; ``count`` of the refined placements, drawn at
+  random (``dataset label-refined``).
+- ``hull``: the ``count`` most probable quasi-static stable poses of the observed cloud's
+  convex hull, placed like the predictor's hull proposals
+  (:meth:`stableplace.predict.Pipeline.hull_candidates`; ``dataset label-hull``). D scores
+  them at prediction time, and on unfamiliar shapes it doubted most stable ones and
+  passed some unstable ones (docs/prediction.md), which no random touching placement
+  teaches it.
+
+Files: ``DATA/<source>/<object>.npz`` (``quat`` (K, 4) xyzw object orientations,
+``stable`` (K,) bool), each written atomically, and ``DATA/<source>/info.json`` (one entry
 per labelling run: which weights, how many per object, which objects). A rerun skips
 finished objects.
 """
@@ -28,37 +36,58 @@ from stableplace.geometry.rotations import matrix_to_quat
 from stableplace.parallel import Executor, run_tasks
 
 REFINED_DIR = "refined"
+HULL_DIR = "hull"
+#: Labelled sources and the folder each is stored in.
+SOURCES = {"refined": REFINED_DIR, "hull": HULL_DIR}
 
 
-def refined_path(data: Path, name: str) -> Path:
-    return Path(data) / REFINED_DIR / f"{safe_name(name)}.npz"
+def refined_path(data: Path, name: str, source: str = "refined") -> Path:
+    return Path(data) / SOURCES[source] / f"{safe_name(name)}.npz"
 
 
-def load_refined(data: Path, name: str) -> dict[str, np.ndarray] | None:
-    path = refined_path(data, name)
+def load_refined(data: Path, name: str, source: str = "refined"
+                 ) -> dict[str, np.ndarray] | None:
+    path = refined_path(data, name, source)
     if not path.is_file():
         return None
     with np.load(path) as f:
         return {"quat": f["quat"], "stable": f["stable"].astype(bool)}
 
 
-def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count: int
-                 ) -> dict[str, np.ndarray]:
-    """``count`` refined placements of one object with their simulated labels."""
+def refined_candidates(pipeline, points, centroid: np.ndarray, radius: float,
+                       rng: np.random.Generator, count: int) -> list:
+    """``count`` of R's refined placements of G's distinct outputs, drawn at random."""
     import torch
+    with torch.no_grad():
+        generated = pipeline.generate_distinct(points)
+        total, translation, placed = pipeline.place(points, generated)
+    placements = pipeline.placements(generated, total, translation,
+                                     torch.zeros(len(generated)), centroid, radius)
+    return [placements[i] for i in rng.permutation(len(placements))[:count]]
 
+
+def hull_candidates(pipeline, points, centroid: np.ndarray, radius: float, cloud_points,
+                    count: int) -> list:
+    """The ``count`` most probable stable poses of the cloud's hull, placed as the
+    predictor's hull proposals."""
+    from stableplace.geometry.stable_poses import cloud_hull_poses
+    poses = cloud_hull_poses(cloud_points, centroid)[:count]
+    return pipeline.hull_candidates(points, poses, centroid, radius) if poses else []
+
+
+def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count: int,
+                 source: str = "refined") -> dict[str, np.ndarray]:
+    """``count`` candidates of one object from ``source`` with their simulated labels."""
     from stableplace.predict import placed_object_pose
     from stableplace.sim.stability import check_placement
     from stableplace.sim.world import World
     index = int(rng.integers(record.observation_count))
     cloud, rotation_in, position_in = record.observation(index)
-    with torch.no_grad():
-        points, centroid, radius = pipeline.normalised_input(cloud)
-        generated = pipeline.generate_distinct(points)
-        total, translation, placed = pipeline.place(points, generated)
-    placements = pipeline.placements(generated, total, translation,
-                                     torch.zeros(len(generated)), centroid, radius)
-    chosen = [placements[i] for i in rng.permutation(len(placements))[:count]]
+    points, centroid, radius = pipeline.normalised_input(cloud)
+    if source == "hull":
+        chosen = hull_candidates(pipeline, points, centroid, radius, cloud.points, count)
+    else:
+        chosen = refined_candidates(pipeline, points, centroid, radius, rng, count)
     quats, stable = [], []
     with World() as world:
         body = world.add_object(record.obj)
@@ -95,16 +124,17 @@ def _init(weights: str | None) -> None:
     _PIPELINE["pipeline"] = Pipeline(load_pipeline(Path(weights) if weights else None))
 
 
-def _label_one(record: ObjectRecord, count: int, seed: int) -> tuple[str, dict]:
+def _label_one(record: ObjectRecord, count: int, seed: int, source: str
+               ) -> tuple[str, dict]:
     import zlib
     rng = np.random.default_rng([seed, zlib.crc32(record.obj.name.encode())])
-    return record.obj.name, label_record(record, _PIPELINE["pipeline"], rng, count)
+    return record.obj.name, label_record(record, _PIPELINE["pipeline"], rng, count, source)
 
 
-def _record_run(data: Path, run: dict) -> None:
-    """Append one labelling run to ``refined/info.json``: objects added to a labelled
+def _record_run(data: Path, run: dict, source: str) -> None:
+    """Append one labelling run to ``<source>/info.json``: objects added to a labelled
     dataset later may be labelled by other networks, and the file says which did which."""
-    path = data / REFINED_DIR / "info.json"
+    path = data / SOURCES[source] / "info.json"
     info = json.loads(path.read_text()) if path.is_file() else {}
     if info and "runs" not in info:          # a file from before runs were listed
         info = {"runs": [info]}
@@ -114,8 +144,10 @@ def _record_run(data: Path, run: dict) -> None:
 
 
 def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed: int = 0,
-                  executor: Executor = Executor(), show_progress: bool = True) -> dict:
-    """Label ``count`` refined placements of every training-split object of a dataset.
+                  executor: Executor = Executor(), show_progress: bool = True,
+                  source: str = "refined") -> dict:
+    """Label ``count`` candidates from ``source`` of every training-split object of a
+    dataset.
 
     Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
     object's file atomically as it arrives.
@@ -125,18 +157,19 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
     for path in object_files(data):
         record = read_object(path)
         if (record.obj.split in ("train", "custom") and record.observation_count > 0
-                and not refined_path(data, record.obj.name).is_file()):
+                and not refined_path(data, record.obj.name, source).is_file()):
             todo.append(path)
     # Records are read one at a time as workers free up, not all at once.
-    tasks = ((read_object(path), count, seed) for path in todo)
+    tasks = ((read_object(path), count, seed, source) for path in todo)
     _record_run(data, {"weights": str(weights) if weights else "bundled", "per_object": count,
-                       "seed": seed, "objects": [p.stem for p in todo]})
-    bar = tqdm(total=len(todo), unit="object", desc="label", disable=not show_progress)
+                       "seed": seed, "objects": [p.stem for p in todo]}, source)
+    bar = tqdm(total=len(todo), unit="object", desc=f"label {source}",
+               disable=not show_progress)
     stable = total = 0
     try:
         for name, arrays in run_tasks(_label_one, tasks, executor, initializer=_init,
                                       initargs=(str(weights) if weights else None,)):
-            _save(refined_path(data, name), arrays)
+            _save(refined_path(data, name, source), arrays)
             stable, total = stable + int(arrays["stable"].sum()), total + len(arrays["stable"])
             bar.update(1)
     finally:

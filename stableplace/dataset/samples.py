@@ -130,25 +130,57 @@ def placed_input(object_points: np.ndarray, plane_side: int = 16) -> np.ndarray:
     return np.c_[xyz, indicator]
 
 
+def labelled_pick(record: ObjectRecord, rng: np.random.Generator, refined_share: float,
+                  hull_share: float, hull_balanced: bool = False
+                  ) -> tuple[np.ndarray, int] | None:
+    """(orientation, label) of a stored labelled candidate, or None for a balanced sample.
+
+    One uniform draw picks the source: [0, refined_share) refined, then hull_share hull.
+    No draw is made when no source can be picked, so data without hull labels give the
+    samples they gave before hull labels existed. ``hull_balanced``: a hull sample draws
+    its label first, stable or not with even odds (most hull poses rest: 90 % on the
+    training parts), then a pose of that label.
+    """
+    def usable(arrays) -> bool:
+        return arrays is not None and len(arrays["stable"]) > 0
+    refined = record.refined if usable(record.refined) else None
+    hull = record.hull if usable(record.hull) and hull_share > 0 else None
+    if refined is None and hull is None:
+        return None
+    draw = rng.random()
+    if refined is not None and draw < refined_share:
+        arrays = refined
+    elif hull is not None and refined_share <= draw < refined_share + hull_share:
+        arrays = hull
+    else:
+        return None
+    if arrays is hull and hull_balanced and 0 < arrays["stable"].sum() < len(arrays["stable"]):
+        pool = np.flatnonzero(arrays["stable"] == (rng.random() < 0.5))
+        pick = int(pool[rng.integers(len(pool))])
+        return arrays["quat"][pick], int(arrays["stable"][pick])
+    pick = int(rng.integers(len(arrays["stable"])))
+    return arrays["quat"][pick], int(arrays["stable"][pick])
+
+
 def discriminator_sample(record: ObjectRecord, rng: np.random.Generator, points: int = 1024,
-                         plane_side: int = 16, jitter: float = 0.0, refined_share: float = 0.0
+                         plane_side: int = 16, jitter: float = 0.0, refined_share: float = 0.0,
+                         hull_share: float = 0.0, hull_balanced: bool = False
                          ) -> dict[str, np.ndarray]:
     """A placed cloud and its label.
 
     With probability ``refined_share`` (when the record has them) one of R's own labelled
-    outputs, the hard cases (:mod:`stableplace.dataset.refined`); otherwise balanced: half
-    resting drops with a random yaw (stable), half the simulator's unstable touching
-    placements (``placements/``).
+    outputs, with probability ``hull_share`` one of the cloud hull's labelled stable poses:
+    the hard cases (:mod:`stableplace.dataset.refined`); otherwise balanced: half resting
+    drops with a random yaw (stable), half the simulator's unstable touching placements
+    (``placements/``).
     """
     index = int(rng.integers(record.observation_count))
     local, _ = object_cloud(record, index, points, rng, jitter)
     placements = record.placements
-    refined = record.refined
-    if refined is not None and len(refined["stable"]) and rng.random() < refined_share:
-        pick = int(rng.integers(len(refined["stable"])))
-        rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ quat_to_matrix(
-            refined["quat"][pick])
-        label = int(refined["stable"][pick])
+    labelled = labelled_pick(record, rng, refined_share, hull_share, hull_balanced)
+    if labelled is not None:
+        quat, label = labelled
+        rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ quat_to_matrix(quat)
     elif rng.random() < 0.5 or len(placements["stable"]) == 0:
         rotation = resting_rotations(record, 1, rng)[0][0]
         rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ rotation

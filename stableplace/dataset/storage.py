@@ -69,6 +69,8 @@ class ObjectRecord:
     surface: dict[str, np.ndarray]
     #: R's labelled outputs (:mod:`stableplace.dataset.refined`), stored beside the file.
     refined: dict[str, np.ndarray] | None = None
+    #: The cloud hull's stable poses, labelled (the same module, source ``hull``).
+    hull: dict[str, np.ndarray] | None = None
 
     @property
     def observation_count(self) -> int:

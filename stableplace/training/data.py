@@ -36,6 +36,7 @@ def load_records(data: Path, split: str = "train") -> tuple[list[ObjectRecord], 
     from stableplace.dataset.refined import load_refined
     for record in records:
         record.refined = load_refined(data, record.obj.name)
+        record.hull = load_refined(data, record.obj.name, "hull")
     validation = [r for r in records if is_validation(r.obj.name)]
     training = [r for r in records if not is_validation(r.obj.name)]
     if not validation:

@@ -33,6 +33,8 @@ class SampleSizes:
     plane_side: int = 16      # table grid of D's input (side × side points)
     jitter: float = 0.002     # Gaussian point noise, share of the object's extent
     refined_share: float = 0.0  # D: share of samples from R's labelled outputs, if stored
+    hull_share: float = 0.0     # D: share of samples from the labelled hull poses, if stored
+    hull_balanced: bool = False  # D: hull samples half stable, half not (labelled_pick)
 
 
 class GeneratorStage:
@@ -118,7 +120,9 @@ class DiscriminatorStage:
     def make_sample(self, record, rng: np.random.Generator) -> dict:
         return samples.discriminator_sample(record, rng, self.sizes.points,
                                             self.sizes.plane_side, self.sizes.jitter,
-                                            self.sizes.refined_share)
+                                            self.sizes.refined_share,
+                                            self.sizes.hull_share,
+                                            self.sizes.hull_balanced)
 
     def loss(self, model, batch: dict, generator: torch.Generator | None):
         logits = model(batch["points"])
