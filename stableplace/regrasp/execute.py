@@ -194,6 +194,28 @@ class Executor:
         return self.planning.solve_ik(rotation, position, np.random.default_rng(0),
                                       seeds=(q_near,), restarts=0)
 
+    def _descent_ends(self, rotation: np.ndarray, position: np.ndarray, q_near
+                      ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """Joint configurations where the place descent of the TCP pose (rotation,
+        position) starts and ends, and how far below ``position`` it ends; None when IK
+        reaches no start.
+
+        The descent ends ``descent_limit`` below the planned pose when IK reaches that,
+        else half as deep, else at the planned pose itself: a steep approach near the
+        arm's joint limits reaches the pose the planner checked but not always 6 mm
+        lower (a T-nut test part failed so on its second place).
+        """
+        up = np.array([0.0, 0.0, 1.0])
+        above = self._ik_near(rotation, position + self.config.descent_start * up, q_near)
+        if above is None:
+            return None
+        limit = self.config.descent_limit
+        for depth, near in ((limit, q_near), (limit, above), (limit / 2, above), (0.0, above)):
+            below = self._ik_near(rotation, position - depth * up, near)
+            if below is not None:
+                return above, below, depth
+        return None
+
     def _cartesian(self, rotation, position, q_near, speed: float, stop=None) -> bool | None:
         """A short straight TCP motion to (rotation, position) at ``speed`` m/s.
         None when IK has no nearby solution (the move is skipped)."""
@@ -313,28 +335,25 @@ class Executor:
             else:
                 tcp_target = target @ grasp.pose
             rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
-            above = self._ik_near(rotation, position + config.descent_start * up, q)
-            below = self._ik_near(rotation, position - config.descent_limit * up, q)
-            if above is None or below is None:
+            ends = self._descent_ends(rotation, position, q)
+            if ends is None:
                 if q_above is not None:
                     break               # keep the last reachable aim
                 if attempt == 0 and config.track_in_hand:
                     # The part hangs so far off the grasp that the tracked aim is out of
                     # reach: fall back to the planned TCP pose (it was checked by IK).
                     tcp_target = target @ grasp.pose
-                    rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
-                    above = self._ik_near(rotation, position + config.descent_start * up, q)
-                    below = self._ik_near(rotation, position - config.descent_limit * up, q)
-                if above is None or below is None:
+                    ends = self._descent_ends(tcp_target[:3, :3], tcp_target[:3, 3], q)
+                if ends is None:
                     return "IK failed for the place descent"
-            q_above, q_below = above, below
+            q_above, q_below, depth = ends
             self.move(q_above)
             self.wait(config.settle_in_hand_time)
             held, _ = self.scene.world.pose(self.body)
             if not config.track_in_hand or geodesic_distance(held, target[:3, :3]) \
                     <= np.deg2rad(config.realign_tolerance_deg):
                 break
-        span = config.descent_start + config.descent_limit
+        span = config.descent_start + depth
         stopped = self.move(q_below, duration=span / config.cartesian_speed,
                             stop=self._touching)
         note("touched" if self._object_touches_table() else "hand touched")
