@@ -66,9 +66,6 @@ class PredictConfig:
     # (:func:`rescue_uncovered_hull_rests`; a threshold ≥ score_threshold: never).
     hull_rescue_threshold: float = 0.5
     hull_rescue_separation_deg: float = 15.0
-    # Rescued placements only for types no placement above the threshold has, one per type
-    # (:func:`rescued_for_new_types_only`).
-    hull_rescue_new_types_only: bool = False
     seed: int = 0
 
 
@@ -261,27 +258,6 @@ def rescue_uncovered_hull_rests(kept: list[Placement], placements: list[Placemen
     return chosen
 
 
-def rescued_for_new_types_only(kept: list[Placement], rescued_ids: set[int]
-                               ) -> list[Placement]:
-    """``kept`` (typed, best first) without the rescued placements of types that a
-    confident placement already has, and with one rescued placement per other type.
-
-    The rescue exists for rests D missed; its 15° separation cannot see that a lying
-    rivet's rolls, or a square nut's four sides, are one type, so it pads such a type
-    with doubted copies (a rivet of the validation parts: six, two of which moved).
-    """
-    confident = {p.type for p in kept if id(p) not in rescued_ids}
-    seen: set[int] = set()
-    out = []
-    for placement in kept:
-        if id(placement) in rescued_ids:
-            if placement.type in confident or placement.type in seen:
-                continue
-            seen.add(placement.type)
-        out.append(placement)
-    return out
-
-
 def prefer_higher_score(refined: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
                         unrefined: tuple[torch.Tensor, torch.Tensor, torch.Tensor]
                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -444,24 +420,14 @@ class Pipeline:
             # partial cloud's hull can lack the face a part rests on).
             if agree.any():
                 kept = [p for p, ok in zip(kept, agree) if ok]
-        rescued = rescue_uncovered_hull_rests(kept, placements,
-                                              self.config.hull_rescue_threshold,
-                                              self.config.score_threshold,
-                                              self.config.hull_rescue_separation_deg)
-        kept = sorted(kept + rescued, key=lambda p: -p.score)
-        axis = self._assign_types(kept, centroid, points)
-        if rescued and self.config.hull_rescue_new_types_only:
-            fewer = rescued_for_new_types_only(kept, {id(p) for p in rescued})
-            if len(fewer) < len(kept):
-                left = {id(p) for p in fewer}
-                for placement in kept:
-                    if id(placement) not in left:       # rejected after all: untyped
-                        placement.type = placement.cluster = -1
-                kept = fewer
-                axis = self._assign_types(kept, centroid, points)   # renumbered
+        kept += rescue_uncovered_hull_rests(kept, placements, self.config.hull_rescue_threshold,
+                                            self.config.score_threshold,
+                                            self.config.hull_rescue_separation_deg)
         kept_ids = {id(p) for p in kept}
+        kept.sort(key=lambda p: -p.score)
         rejected = sorted((p for p in placements if id(p) not in kept_ids),
                           key=lambda p: -p.score)
+        axis = self._assign_types(kept, centroid, points)
         return Prediction(kept, rejected, centroid, {}, axis=axis)
 
     def _assign_types(self, placements: list[Placement], centroid: np.ndarray,
