@@ -200,10 +200,11 @@ class Executor:
         position) starts and ends, and how far below ``position`` it ends; None when IK
         reaches no start.
 
-        The descent ends ``descent_limit`` below the planned pose when IK reaches that,
-        else half as deep, else at the planned pose itself: a steep approach near the
-        arm's joint limits reaches the pose the planner checked but not always 6 mm
-        lower (a T-nut test part failed so on its second place).
+        The descent ends ``descent_limit`` below the planned pose when IK reaches that
+        (seeded with ``q_near``, then with the start), else half as deep, else at the
+        planned pose itself: a steep approach near the arm's joint limits reaches the
+        pose the planner checked but not always 6 mm lower (a T-nut test part failed so
+        on its second place).
         """
         up = np.array([0.0, 0.0, 1.0])
         above = self._ik_near(rotation, position + self.config.descent_start * up, q_near)
