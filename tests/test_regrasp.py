@@ -10,7 +10,7 @@ from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
-                                            oracle_types, snap_to_faces)
+                                            oracle_types, roll_variants, snap_to_faces)
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.scene import FINGER_JOINTS, Scene
 from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
@@ -197,6 +197,29 @@ def test_a_body_of_revolution_type_holds_every_roll_about_its_axis():
     plain = PlacementType(0, np.eye(3), 0.004, 0.99)
     assert abs(plain.angle_to(gravity_direction(rotation_about_axis(axis, 2.0))) - 2.0) < 1e-9
     assert lying.to_dict()["axis"] == [1.0, 0.0, 0.0]
+
+
+def test_roll_variants_of_a_lying_cylinder_rest_alike_and_an_end_has_none():
+    """A cylinder (radius 5 mm, axis along object x) lying on its side: every roll makes
+    the same angle with the axis and keeps the lowest point on the table; standing on an
+    end, or without an axis, there is only the placement itself."""
+    rng = np.random.default_rng(0)
+    angles, xs = rng.uniform(0, 2 * np.pi, 4000), rng.uniform(-0.02, 0.02, 4000)
+    points = np.c_[xs, 0.005 * np.cos(angles), 0.005 * np.sin(angles)]
+    axis = np.array([1.0, 0.0, 0.0])
+    lying = PlacementType(0, np.eye(3), 0.005, 0.99, axis=axis)      # lowest point z = 0
+    variants = roll_variants(lying, points, 12)
+    assert len(variants) == 12 and np.allclose(variants[0][0], np.eye(3))
+    for rotation, height in variants:
+        assert lying.angle_to(gravity_direction(rotation)) < 1e-9
+        assert abs(float(angle_between(gravity_direction(rotation), axis)) - np.pi / 2) < 1e-9
+        assert abs(np.min(points @ rotation.T, axis=0)[2] + height) < 2e-4
+    downs = np.array([gravity_direction(r) for r, _ in variants])
+    assert np.min(np.arccos(np.clip(downs[1:] @ downs[0], -1, 1))) > np.deg2rad(29)
+    standing = PlacementType(1, rotation_about_axis([0.0, 1.0, 0.0], np.pi / 2), 0.02, 0.9,
+                             axis=axis)
+    assert len(roll_variants(standing, points, 12)) == 1
+    assert len(roll_variants(PlacementType(0, np.eye(3), 0.005, 0.99), points, 12)) == 1
 
 
 def test_merge_by_axis_joins_the_rolls_and_keeps_the_ends_apart():

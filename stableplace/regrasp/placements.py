@@ -56,6 +56,42 @@ class PlacementType:
                 "rotation": np.round(self.rotation, 8).tolist(), "height": round(self.height, 6)}
 
 
+def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
+                  min_tilt_deg: float = 20.0) -> list[tuple[np.ndarray, float]]:
+    """(rotation, height) of a placement turned about the part's axis of revolution by
+    ``count`` evenly spaced angles, the placement itself first; only itself for a part
+    without an axis, or when it stands on an end (within ``min_tilt_deg`` of the axis:
+    there a roll is a yaw).
+
+    A body of revolution lying on its side rests alike at every roll, but the hand meets
+    other grasps at each: on a collar test part the predicted roll shared no grasp with
+    one of its flat faces, rolls 30–60° further shared 24–39. The height puts the turned
+    cloud's lowest point (``points``: the object-frame cloud) where the placement's own
+    lowest point is. (The turn is about the axis direction through the object origin; xy
+    is the node's to choose.)
+    """
+    from scipy.spatial.transform import Rotation
+    own = [(placement_type.rotation, placement_type.height)]
+    axis = placement_type.axis
+    if axis is None or count < 2:
+        return own
+    tilt = np.rad2deg(float(angle_between(placement_type.down, axis)))
+    if min(tilt, 180.0 - tilt) < min_tilt_deg:
+        return own
+    points = np.asarray(points, dtype=float)
+
+    def lowest(rotation: np.ndarray) -> float:
+        return float(np.min(points @ rotation.T, axis=0)[2])
+
+    out = list(own)
+    for k in range(1, count):
+        roll = Rotation.from_rotvec(axis / np.linalg.norm(axis) * 2 * np.pi * k / count)
+        rotation = placement_type.rotation @ roll.as_matrix()
+        out.append((rotation, placement_type.height + lowest(placement_type.rotation)
+                    - lowest(rotation)))
+    return out
+
+
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
                     ) -> list[PlacementType]:
     """The best-scored placement of every predicted type (the paper's choice, Sec. V-B),

@@ -19,7 +19,7 @@ All poses are object frame → world; grasps are TCP poses in the object frame
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import networkx as nx
 import numpy as np
@@ -28,7 +28,7 @@ from stableplace.geometry.rotations import gravity_direction
 from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
 from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
-from stableplace.regrasp.placements import PlacementType, closest_type
+from stableplace.regrasp.placements import PlacementType, closest_type, roll_variants
 from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import Support, com_estimate, support_of
 
@@ -55,6 +55,10 @@ class PlannerConfig:
     type_paths: int = 6                  # type sequences tried, shortest first
     grasps_per_node: int = 150           # full checks per node at most (drawn at random)
     type_tolerance_deg: float = 15.0     # "in the goal type": gravity directions this close
+    # A body of revolution lying on its side: rolls about its axis tried per type, and how
+    # many of them (its own roll first) get nodes (:meth:`RegraspPlanner._roll_variants`).
+    rolls: int = 12
+    kept_rolls: int = 3
     grasp: GraspConfig = field(default_factory=GraspConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
@@ -129,8 +133,13 @@ class RegraspPlanner:
         if not self.grasps:
             raise PlanningError("no antipodal grasp fits the hand on this object")
         self.graph = ManipulationGraph(self.scene, self.grasps, self.config.feasibility)
-        self.masks = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
-                      for t in types}
+        own = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
+               for t in types}
+        #: Per type, the (rotation, height, stage 1–2 mask) its nodes are sampled at.
+        self.variants = {t.id: self._roll_variants(t, own) for t in types}
+        self.masks = {k: np.logical_or.reduce([m for _, _, m in v])
+                      for k, v in self.variants.items()}
+        self._node_masks: dict[int, np.ndarray] = {}
         com = com_estimate(self.points)
         supports = {t.id: support_of(self.points, com, t.rotation) for t in types}
         self.quality = {t.id: placement_quality(t, supports[t.id]) for t in types}
@@ -146,6 +155,29 @@ class RegraspPlanner:
 
     def _prefilter(self, rotation, position) -> np.ndarray:
         return prefilter(self.grasps, rotation, position, self.config.feasibility)[0]
+
+    def _roll_variants(self, placement_type: PlacementType, own: dict[int, np.ndarray]
+                       ) -> list[tuple[np.ndarray, float, np.ndarray]]:
+        """The type's own pose and, for a body of revolution lying on its side, the
+        ``kept_rolls − 1`` other rolls (of ``rolls``) whose grasps pass stages 1–2 in
+        the most other types too (:func:`roll_variants`): the ones that can link it.
+        Other types keep their own pose alone."""
+        mask = own[placement_type.id]
+        poses = roll_variants(placement_type, self.points, self.config.rolls)
+        variants = [(placement_type.rotation, placement_type.height, mask)]
+        if len(poses) < 2 or self.config.kept_rolls < 2:
+            return variants
+        others = [m for k, m in own.items() if k != placement_type.id]
+        if not others:
+            return variants
+        elsewhere = np.logical_or.reduce(others)
+        scored = []
+        for rotation, height in poses[1:]:
+            rolled = self._prefilter(rotation, np.array([0.0, 0.0, height]))
+            scored.append((int(np.sum(rolled & elsewhere)), rotation, height, rolled))
+        scored.sort(key=lambda item: -item[0])
+        return variants + [(r, h, m) for shared, r, h, m in
+                           scored[:self.config.kept_rolls - 1] if shared > 0]
 
     # -- types ------------------------------------------------------------------------
     def type_of(self, rotation: np.ndarray) -> tuple[int, float]:
@@ -171,15 +203,22 @@ class RegraspPlanner:
     def _nodes(self, type_id: int, xy) -> list[Node]:
         if type_id not in self._nodes_of_type:
             positions = list(self.config.positions) or [tuple(xy)]
-            nodes = sample_nodes([self.types[type_id]], positions, self.config.yaws, self.rng,
-                                 first_id=self._next_id)
-            self._next_id += len(nodes)
+            nodes = []
+            for rotation, height, mask in self.variants[type_id]:
+                posed = replace(self.types[type_id], rotation=rotation, height=height)
+                added = sample_nodes([posed], positions, self.config.yaws, self.rng,
+                                     first_id=self._next_id)
+                self._next_id += len(added)
+                self._node_masks.update({node.id: mask for node in added})
+                nodes += added
             self._nodes_of_type[type_id] = nodes
         return self._nodes_of_type[type_id]
 
     def _evaluate(self, node: Node, worth: np.ndarray) -> None:
         """Full feasibility checks of the grasps in ``worth`` not yet tried on ``node``
         (at most ``grasps_per_node`` per call; the others count as tried)."""
+        if node.id in self._node_masks:        # only grasps its own roll lets through
+            worth = worth & self._node_masks[node.id]
         done = self._evaluated.get(node.id)
         if done is None:
             done = np.zeros(len(self.grasps), dtype=bool)
