@@ -11,15 +11,22 @@ from stableplace.dataset.samples import discriminator_sample
 from stableplace.training.data import load_records
 
 
-def test_label_refined_writes_labelled_orientations_and_resumes(tiny_dataset, weights_folder,
-                                                                tmp_path):
+def label_copy(tiny_dataset, weights_folder, tmp_path, command_name: str, per_object: int):
+    """Run ``dataset <command_name>`` on a copy of the tiny dataset: (copy, command, result)."""
     import shutil
     data = tmp_path / "data"
     shutil.copytree(tiny_dataset, data)
-    command = [sys.executable, "-m", "stableplace", "dataset", "label-refined", str(data),
-               "--weights", str(weights_folder), "--per-object", "5", "--quiet"]
+    command = [sys.executable, "-m", "stableplace", "dataset", command_name, str(data),
+               "--weights", str(weights_folder), "--per-object", str(per_object), "--quiet"]
     result = subprocess.run(command, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+    return data, command, result
+
+
+def test_label_refined_writes_labelled_orientations_and_resumes(tiny_dataset, weights_folder,
+                                                                tmp_path):
+    data, command, result = label_copy(tiny_dataset, weights_folder, tmp_path,
+                                       "label-refined", 5)
     assert result.stdout.startswith("2 objects labelled, 10 placements")
     training, validation = load_records(data)
     for record in training + validation:
@@ -59,15 +66,9 @@ def test_refined_samples_match_the_stored_label(tiny_dataset):
 def test_label_hull_labels_the_cloud_hulls_faces(tiny_dataset, weights_folder, tmp_path):
     """A box's cloud hull rests on the box's faces: every labelled pose is stable and puts
     a face normal down; a rerun skips the finished objects."""
-    import shutil
-
     from stableplace.geometry.rotations import quat_to_matrix
-    data = tmp_path / "data"
-    shutil.copytree(tiny_dataset, data)
-    command = [sys.executable, "-m", "stableplace", "dataset", "label-hull", str(data),
-               "--weights", str(weights_folder), "--per-object", "6", "--quiet"]
-    result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
+    data, command, result = label_copy(tiny_dataset, weights_folder, tmp_path,
+                                       "label-hull", 6)
     assert result.stdout.startswith("2 objects labelled") and "-> " in result.stdout
     training, validation = load_records(data)
     box = next(r for r in training + validation if "box" in r.obj.name)
