@@ -227,12 +227,50 @@ class Executor:
         distance = float(np.linalg.norm(np.asarray(position) - start))
         return self.move(q, duration=max(0.1, distance / speed), stop=stop)
 
-    def _transit(self, q_from, q_to) -> None:
+    def _transit(self, q_from, q_to, avoid_part: bool = False) -> None:
         """A joint segment, raised through HOME if the straight one would hit the table
-        (checked kinematically in the planning scene)."""
-        if self.planning.path_collision(q_from, q_to, table_margin=0.002) is not None:
+        (checked kinematically in the planning scene).
+
+        ``avoid_part`` (the way to a pick, the hand empty): the part lying on the table
+        counts as an obstacle too (the cloud's hull at the tracked pose), and when the way
+        through HOME would hit it as well, the arm turns its base to the target's angle
+        at HOME first. A straight joint segment between far-apart configurations sweeps
+        low: on a 58 mm collar test part the way to the first pick (base turned by 82°)
+        knocked the part 0.5 m away, and the fingers closed on nothing.
+        """
+        bodies: tuple[int, ...] = ()
+        if avoid_part and self.planning.obstacle is not None:
+            self.planning.set_obstacle_pose(*self.scene.world.pose(self.body))
+            bodies = (self.planning.obstacle,)
+
+        def clear(a, b) -> bool:
+            return self.planning.path_collision(a, b, bodies, table_margin=0.002) is None
+
+        if clear(q_from, q_to):
+            self.move(q_to)
+            return
+        if not bodies:
             self.move(HOME)
-        self.move(q_to)
+            self.move(q_to)
+            return
+        for waypoints in self._detours(q_to):
+            if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
+                break
+        else:
+            waypoints = [HOME]          # as without the part: nothing better is known
+        for q in (*waypoints, q_to):
+            self.move(q)
+
+    @staticmethod
+    def _detours(q_to) -> list[list[np.ndarray]]:
+        """Ways up and over to ``q_to``, tried in turn: through HOME; through HOME turned
+        to the target's base angle; through the target with the shoulder raised to HOME's
+        (the last segment then only lowers the arm onto the target)."""
+        turned = HOME.copy()
+        turned[0] = q_to[0]
+        raised = np.array(q_to, dtype=float)
+        raised[1] = HOME[1]
+        return [[HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]]
 
     def _angle_to(self, rotation: np.ndarray) -> float:
         current, _ = self.scene.world.pose(self.body)
@@ -257,7 +295,7 @@ class Executor:
 
         # Pick.
         self._fingers(grasp.opening, config.grip_force)
-        self._transit(self.scene.arm(), pick.q_lift)
+        self._transit(self.scene.arm(), pick.q_lift, avoid_part=True)
         self.move(pick.q_approach)
         self.move(pick.q_grasp, duration=max(0.5, 0.08 / (2 * config.cartesian_speed)))
         self._fingers(0.0, config.grip_force)
