@@ -12,7 +12,8 @@ from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
                                             oracle_types, roll_variants, snap_to_faces)
 from stableplace.regrasp.planner import RegraspPlanner
-from stableplace.regrasp.scene import FINGER_JOINTS, Scene
+from stableplace.regrasp.execute import transit_waypoints
+from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
 from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
                                         table_contact_points)
 from stableplace.regrasp.task import placement_types, run_regrasp
@@ -105,6 +106,26 @@ def box_cloud(size, count=3000, seed=0):
     axis = rng.integers(0, 3, count)
     points[np.arange(count), axis] = np.sign(rng.standard_normal(count)) * size[axis] / 2
     return points
+
+
+def test_the_way_to_a_pick_goes_over_the_part_not_through_it():
+    """An elbow-flipped lift pose above a 58 × 58 × 30 mm part (measured on a collar test
+    part, whose pick it was): the straight joint segment from HOME dips the hand into the
+    table; the way chosen ends at the pose and every segment of it is clear."""
+    q_lift = np.array([-1.47, 1.18, 1.28, -2.59, -2.73, 1.99, 2.72])
+    with Scene() as planning:
+        planning.set_obstacle(box_cloud(np.array([0.058, 0.058, 0.03])) + [0.0, 0.0, 0.015])
+        planning.set_obstacle_pose(np.eye(3), np.array([0.03, 0.0, 0.0]))
+        part = (planning.obstacle,)
+        planning.set_arm(q_lift)
+        assert planning.collision(part) is None
+        assert planning.path_collision(HOME, q_lift, part, table_margin=0.002) is not None
+        way = transit_waypoints(planning, HOME, q_lift, part)
+        assert len(way) >= 3 and np.allclose(way[-1], q_lift)
+        for a, b in zip([HOME, *way], way):
+            assert planning.path_collision(a, b, part, table_margin=0.002) is None
+        # Without the part only the table is avoided, as before: through HOME.
+        assert len(transit_waypoints(planning, HOME, q_lift)) == 2
 
 
 def test_support_margin_of_a_box_is_half_its_narrow_side():

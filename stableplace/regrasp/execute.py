@@ -100,6 +100,35 @@ class StepOutcome:
                           for phase, angle, height in self.trace]}
 
 
+def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = ()
+                      ) -> list[np.ndarray]:
+    """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
+
+    Straight when the joint segment is clear of the table and ``bodies`` (checked in the
+    ``planning`` scene); else through HOME. With ``bodies``, the first clear one of:
+    through HOME; HOME turned to the target's base angle; the target with its shoulder
+    raised to HOME's (the last segment then only lowers the arm onto the target). A
+    straight segment between far-apart configurations sweeps low: on a 58 mm collar test
+    part the way from HOME to an elbow-flipped lift pose knocked the part 0.5 m away.
+    """
+    def clear(a, b) -> bool:
+        return planning.path_collision(a, b, bodies, table_margin=0.002) is None
+
+    q_to = np.asarray(q_to, dtype=float)
+    if clear(q_from, q_to):
+        return [q_to]
+    if not bodies:
+        return [HOME, q_to]
+    turned = HOME.copy()
+    turned[0] = q_to[0]
+    raised = q_to.copy()
+    raised[1] = HOME[1]
+    for waypoints in ([HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]):
+        if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
+            return [*waypoints, q_to]
+    return [HOME, q_to]                 # as without the part: nothing better is known
+
+
 class Executor:
     """Drives the Panda of an execution scene that holds the real object ``body``.
 
@@ -232,45 +261,15 @@ class Executor:
         (checked kinematically in the planning scene).
 
         ``avoid_part`` (the way to a pick, the hand empty): the part lying on the table
-        counts as an obstacle too (the cloud's hull at the tracked pose), and when the way
-        through HOME would hit it as well, the arm turns its base to the target's angle
-        at HOME first. A straight joint segment between far-apart configurations sweeps
-        low: on a 58 mm collar test part the way to the first pick (base turned by 82°)
-        knocked the part 0.5 m away, and the fingers closed on nothing.
+        counts as an obstacle too (the cloud's hull at the tracked pose), and the way goes
+        up and over it (:func:`transit_waypoints`).
         """
         bodies: tuple[int, ...] = ()
         if avoid_part and self.planning.obstacle is not None:
             self.planning.set_obstacle_pose(*self.scene.world.pose(self.body))
             bodies = (self.planning.obstacle,)
-
-        def clear(a, b) -> bool:
-            return self.planning.path_collision(a, b, bodies, table_margin=0.002) is None
-
-        if clear(q_from, q_to):
-            self.move(q_to)
-            return
-        if not bodies:
-            self.move(HOME)
-            self.move(q_to)
-            return
-        for waypoints in self._detours(q_to):
-            if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
-                break
-        else:
-            waypoints = [HOME]          # as without the part: nothing better is known
-        for q in (*waypoints, q_to):
+        for q in transit_waypoints(self.planning, q_from, q_to, bodies):
             self.move(q)
-
-    @staticmethod
-    def _detours(q_to) -> list[list[np.ndarray]]:
-        """Ways up and over to ``q_to``, tried in turn: through HOME; through HOME turned
-        to the target's base angle; through the target with the shoulder raised to HOME's
-        (the last segment then only lowers the arm onto the target)."""
-        turned = HOME.copy()
-        turned[0] = q_to[0]
-        raised = np.array(q_to, dtype=float)
-        raised[1] = HOME[1]
-        return [[HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]]
 
     def _angle_to(self, rotation: np.ndarray) -> float:
         current, _ = self.scene.world.pose(self.body)
