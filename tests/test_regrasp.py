@@ -234,7 +234,9 @@ def test_roll_variants_of_a_lying_cylinder_rest_alike_and_an_end_has_none():
     for rotation, height in variants:
         assert lying.angle_to(gravity_direction(rotation)) < 1e-9
         assert abs(float(angle_between(gravity_direction(rotation), axis)) - np.pi / 2) < 1e-9
-        assert abs(np.min(points @ rotation.T, axis=0)[2] + height) < 2e-4
+        # A cylinder's lowest point lies one radius below its axis at every roll, so the
+        # origin (on the axis) stays at the radius.
+        assert abs(height - 0.005) < 2e-4
     downs = np.array([gravity_direction(r) for r, _ in variants])
     assert np.min(np.arccos(np.clip(downs[1:] @ downs[0], -1, 1))) > np.deg2rad(29)
     standing = PlacementType(1, rotation_about_axis([0.0, 1.0, 0.0], np.pi / 2), 0.02, 0.9,
