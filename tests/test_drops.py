@@ -115,3 +115,37 @@ def test_support_points_of_edge_and_vertex_contacts_still_fix_the_table(solids):
 def test_gravity_directions_of_drops_are_unit(dropped):
     u = gravity_direction(dropped["box"].stable_rotation)
     assert np.allclose(np.linalg.norm(u, axis=1), 1.0)
+
+
+def test_a_lying_rivet_rests_although_the_solver_reports_speed():
+    # Polygonal bodies of revolution sit still while PyBullet keeps reporting ~0.2 rad/s;
+    # the speed test alone let some drops of this rivet run out of time "not settled".
+    from dataclasses import replace
+
+    from stableplace.objects.catalog import make_part
+    from stableplace.sim.drops import DropConfig, drop_object
+    rivet = make_part("conventional_rivet", 0, "test")
+    speeds_only = DropConfig(rest=replace(DropConfig().rest, still_angle=0.0))
+    assert not drop_object(rivet, 40, np.random.default_rng(0), speeds_only).settled.all()
+    records = drop_object(rivet, 40, np.random.default_rng(0), DropConfig())
+    assert records.settled.all()
+    with World() as world:
+        body = world.add_object(rivet)
+        for rotation, position in zip(records.stable_rotation, records.stable_position):
+            assert check_placement(world, body, rotation, position).stable
+
+
+def test_stillness_is_judged_by_the_poses_not_the_speeds():
+    from stableplace.sim.rest import RestConfig, _still
+    rest = RestConfig()
+    times = np.linspace(0.0, 1.0, 121)
+    still = [(t, 0.3, 0.3, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])) for t in times]
+    assert _still(still, rest)
+    # Turning at 1°/s about z: 1° over the window, twice the tolerance.
+    half = np.deg2rad(times) / 2
+    turning = [(t, 0.0, 0.0, np.zeros(3), np.array([0.0, 0.0, np.sin(h), np.cos(h)]))
+               for t, h in zip(times, half)]
+    assert not _still(turning, rest)
+    sliding = [(t, 0.0, 0.0, np.array([0.001 * t, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0]))
+               for t in times]
+    assert not _still(sliding, rest)
