@@ -245,6 +245,29 @@ def test_roll_variants_of_a_lying_cylinder_rest_alike_and_an_end_has_none():
     assert len(roll_variants(PlacementType(0, np.eye(3), 0.005, 0.99), points, 12)) == 1
 
 
+def test_roll_variants_of_a_hexagonal_prism_roll_on_to_its_faces():
+    """A hex prism passes for a body of revolution (a locknut did, residual 1.2 %), but
+    turned 30° it stands on an edge: every variant must settle on a face, one per face."""
+    rng = np.random.default_rng(0)
+    radius = 0.008
+    corners = radius * np.c_[np.cos(np.deg2rad(np.arange(0, 360, 60))),
+                             np.sin(np.deg2rad(np.arange(0, 360, 60)))]
+    t, xs = rng.uniform(0, 1, (6, 400)), rng.uniform(-0.01, 0.01, (6, 400))
+    points = np.vstack([np.c_[xs[k], corners[k] + t[k, :, None] * (corners[(k + 1) % 6]
+                                                                  - corners[k])]
+                        for k in range(6)])
+    apothem = radius * np.cos(np.pi / 6)
+    lying = PlacementType(0, np.eye(3), apothem, 0.99, axis=np.array([1.0, 0.0, 0.0]))
+    variants = roll_variants(lying, points, 12)
+    assert len(variants) == 6
+    for rotation, height in variants:
+        # On a face the axis (the origin) is one apothem up, on an edge one radius.
+        assert abs(height - apothem) < 2e-4
+    downs = np.array([gravity_direction(r) for r, _ in variants])
+    gaps = np.arccos(np.clip(downs @ downs.T, -1, 1))[np.triu_indices(6, 1)]
+    assert np.min(gaps) > np.deg2rad(55)
+
+
 def test_merge_by_axis_joins_the_rolls_and_keeps_the_ends_apart():
     axis = np.array([0.0, 0.0, 1.0])
     # Lying at three rolls (90° to the axis) and standing on either end (0° and 180°).

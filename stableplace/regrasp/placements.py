@@ -65,12 +65,15 @@ def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
 
     A body of revolution lying on its side rests alike at every roll, but the hand meets
     other grasps at each: on a collar test part the predicted roll shared no grasp with
-    one of its flat faces, rolls 30–60° further shared 24–39. The height puts the turned
-    cloud's lowest point (``points``: the object-frame cloud) where the placement's own
-    lowest point is. (The turn is about the axis direction through the object origin; xy
-    is the node's to choose.)
+    one of its flat faces, rolls 30–60° further shared 24–39. A part the axis test takes
+    for one but that has flats (a hex locknut) does not rest at every roll: each turned
+    pose rolls on to where the cloud's centre of mass is lowest (:func:`settle_roll`),
+    and rolls that end within 5° of an earlier one are dropped. The height puts the
+    turned cloud's lowest point (``points``: the object-frame cloud) where the
+    placement's own lowest point is. (The turn is about the axis direction through the
+    object origin; xy is the node's to choose.)
     """
-    from scipy.spatial.transform import Rotation
+    from stableplace.regrasp.support import com_estimate
     own = [(placement_type.rotation, placement_type.height)]
     axis = placement_type.axis
     if axis is None or count < 2:
@@ -79,17 +82,55 @@ def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
     if min(tilt, 180.0 - tilt) < min_tilt_deg:
         return own
     points = np.asarray(points, dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    com = com_estimate(points)
 
     def lowest(rotation: np.ndarray) -> float:
         return float(np.min(points @ rotation.T, axis=0)[2])
 
-    out = list(own)
+    out, angles = list(own), [0.0]
     for k in range(1, count):
-        roll = Rotation.from_rotvec(axis / np.linalg.norm(axis) * 2 * np.pi * k / count)
-        rotation = placement_type.rotation @ roll.as_matrix()
+        angle = settle_roll(placement_type.rotation, axis, points, com, 2 * np.pi * k / count)
+        gaps = np.abs((np.asarray(angles) - angle + np.pi) % (2 * np.pi) - np.pi)
+        if np.min(gaps) < np.deg2rad(5.0):
+            continue
+        angles.append(angle)
+        rotation = placement_type.rotation @ _about(axis, angle)
         out.append((rotation, placement_type.height + lowest(placement_type.rotation)
                     - lowest(rotation)))
     return out
+
+
+def _about(axis: np.ndarray, angle: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_rotvec(axis * angle).as_matrix()
+
+
+def settle_roll(rotation: np.ndarray, axis: np.ndarray, points: np.ndarray, com: np.ndarray,
+                angle: float, reach_deg: float = 15.0, step_deg: float = 2.5,
+                tolerance: float = 5e-5) -> float:
+    """The roll about ``axis`` (object frame, unit) at which a part released at ``angle``
+    comes to rest: where the height of the centre of mass ``com`` above the cloud's
+    lowest point is least within ``reach_deg`` (sampled every ``step_deg``), repeated
+    from there as long as that lowers it by more than ``tolerance`` metres. A window
+    rather than single steps, because on an edge the height is at a maximum and flat to
+    first order. The tessellation of a round part's cloud stays below the tolerance, so a
+    cylinder keeps its roll; a hexagonal prism turned onto an edge rolls 30° onto a face.
+    """
+    offsets = np.deg2rad(np.arange(-reach_deg, reach_deg + 1e-9, step_deg))
+
+    def height(a: float) -> float:
+        turned = np.asarray(rotation) @ _about(axis, a)
+        return float((turned @ com)[2] - np.min(points @ turned.T, axis=0)[2])
+
+    here = height(angle)
+    for _ in range(int(np.ceil(180.0 / reach_deg))):
+        heights = [height(angle + offset) for offset in offsets]
+        best = int(np.argmin(heights))
+        if heights[best] >= here - tolerance:
+            break
+        here, angle = heights[best], angle + offsets[best]
+    return float(angle % (2 * np.pi))
 
 
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
