@@ -107,30 +107,32 @@ def _about(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def settle_roll(rotation: np.ndarray, axis: np.ndarray, points: np.ndarray, com: np.ndarray,
-                angle: float, reach_deg: float = 15.0, step_deg: float = 2.5,
+                angle: float, step_deg: float = 2.5, reach_deg: float = 45.0,
                 tolerance: float = 5e-5) -> float:
     """The roll about ``axis`` (object frame, unit) at which a part released at ``angle``
-    comes to rest: where the height of the centre of mass ``com`` above the cloud's
-    lowest point is least within ``reach_deg`` (sampled every ``step_deg``), repeated
-    from there as long as that lowers it by more than ``tolerance`` metres. A window
-    rather than single steps, because on an edge the height is at a maximum and flat to
-    first order. The tessellation of a round part's cloud stays below the tolerance, so a
-    cylinder keeps its roll; a hexagonal prism turned onto an edge rolls 30° onto a face.
+    comes to rest: downhill, in ``step_deg`` steps (at most ``reach_deg``), in the height
+    of the centre of mass ``com`` above the cloud's lowest point, to the nearest minimum;
+    kept only if that lowers the centre of mass by more than ``tolerance`` metres, else
+    the roll stays. Every downhill step counts, however small: on an edge the height is
+    at a maximum and flat to first order. A hexagonal prism turned onto an edge rolls 30°
+    onto a face; a polygonal ring rolls onto its nearest facet (a few degrees); the
+    sampling of a round cloud stays below the tolerance and keeps its roll.
     """
-    offsets = np.deg2rad(np.arange(-reach_deg, reach_deg + 1e-9, step_deg))
+    step = np.deg2rad(step_deg)
 
     def height(a: float) -> float:
         turned = np.asarray(rotation) @ _about(axis, a)
         return float((turned @ com)[2] - np.min(points @ turned.T, axis=0)[2])
 
-    here = height(angle)
-    for _ in range(int(np.ceil(180.0 / reach_deg))):
-        heights = [height(angle + offset) for offset in offsets]
-        best = int(np.argmin(heights))
-        if heights[best] >= here - tolerance:
+    start = height(angle)
+    direction = -1.0 if height(angle - step) < height(angle + step) else 1.0
+    here, rolled = start, angle
+    for _ in range(int(round(reach_deg / step_deg))):
+        ahead = height(rolled + direction * step)
+        if ahead >= here:
             break
-        here, angle = heights[best], angle + offsets[best]
-    return float(angle % (2 * np.pi))
+        here, rolled = ahead, rolled + direction * step
+    return float((rolled if start - here > tolerance else angle) % (2 * np.pi))
 
 
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
