@@ -126,6 +126,13 @@ def test_the_way_to_a_pick_goes_over_the_part_not_through_it():
             assert planning.path_collision(a, b, part, table_margin=0.002) is None
         # Without the part only the table is avoided, as before: through HOME.
         assert len(transit_waypoints(planning, HOME, q_lift)) == 2
+        # With the hand touching the part no way is clear, and the caller is told so
+        # (the executor then rises straight up first).
+        planning.set_arm(HOME)
+        _, tcp = planning.tcp_pose()
+        planning.set_obstacle_pose(np.eye(3), tcp + np.array([0.0, 0.0, 0.02]))
+        assert planning.collision(part) is not None
+        assert transit_waypoints(planning, HOME, q_lift, part) is None
 
 
 def test_support_margin_of_a_box_is_half_its_narrow_side():

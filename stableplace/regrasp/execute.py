@@ -59,6 +59,9 @@ class ExecutionConfig:
     open_time: float = 0.6            # s: the fingers open this slowly (no kick)
     retreat_distance: float = 0.05    # m back along the approach after releasing
     rise_height: float = 0.08         # m straight up after the retreat, clear of the part
+    #: m straight up before the way to a pick when no way from where the hand is clears the
+    #: part (it is still just above it after a place; see :meth:`Executor._transit`)
+    clear_rise: float = 0.10
     track_in_hand: bool = True        # place the object as held, not as grasped (see below)
     #: Above the place, the in-hand pose is re-measured and the hand re-aimed up to this
     #: many more times, until the part hangs within ``realign_tolerance_deg`` of its target.
@@ -101,15 +104,16 @@ class StepOutcome:
 
 
 def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = ()
-                      ) -> list[np.ndarray]:
+                      ) -> list[np.ndarray] | None:
     """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
 
     Straight when the joint segment is clear of the table and ``bodies`` (checked in the
     ``planning`` scene); else through HOME. With ``bodies``, the first clear one of:
     through HOME; HOME turned to the target's base angle; the target with its shoulder
-    raised to HOME's (the last segment then only lowers the arm onto the target). A
-    straight segment between far-apart configurations sweeps low: on a 58 mm collar test
-    part the way from HOME to an elbow-flipped lift pose knocked the part 0.5 m away.
+    raised to HOME's (the last segment then only lowers the arm onto the target); None
+    when none is. A straight segment between far-apart configurations sweeps low: on a
+    58 mm collar test part the way from HOME to an elbow-flipped lift pose knocked the
+    part 0.5 m away.
     """
     def clear(a, b) -> bool:
         return planning.path_collision(a, b, bodies, table_margin=0.002) is None
@@ -126,7 +130,7 @@ def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (
     for waypoints in ([HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]):
         if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
             return [*waypoints, q_to]
-    return [HOME, q_to]                 # as without the part: nothing better is known
+    return None
 
 
 class Executor:
@@ -268,7 +272,16 @@ class Executor:
         if avoid_part and self.planning.obstacle is not None:
             self.planning.set_obstacle_pose(*self.scene.world.pose(self.body))
             bodies = (self.planning.obstacle,)
-        for q in transit_waypoints(self.planning, q_from, q_to, bodies):
+        way = transit_waypoints(self.planning, q_from, q_to, bodies)
+        if way is None:
+            # Just after a place the hand is still close above the part, and every way
+            # from there sweeps a finger through it (a 58 mm ring lying on its side was
+            # pushed 13 cm so): rise straight up first, then look again.
+            rotation, position = self.scene.tcp_pose()
+            if self._cartesian(rotation, position + np.array([0.0, 0.0, self.config.clear_rise]),
+                               self.scene.arm(), 5 * self.config.cartesian_speed):
+                way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies)
+        for q in way if way is not None else [HOME, q_to]:
             self.move(q)
 
     def _angle_to(self, rotation: np.ndarray) -> float:
