@@ -278,8 +278,9 @@ class Executor:
             # from there sweeps a finger through it (a 58 mm ring lying on its side was
             # pushed 13 cm so): rise straight up first, then look again.
             rotation, position = self.scene.tcp_pose()
-            if self._cartesian(rotation, position + np.array([0.0, 0.0, self.config.clear_rise]),
-                               self.scene.arm(), 5 * self.config.cartesian_speed):
+            rise = position + np.array([0.0, 0.0, self.config.clear_rise])
+            if self._cartesian(rotation, rise, self.scene.arm(),
+                               5 * self.config.cartesian_speed) is not None:
                 way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies)
         for q in way if way is not None else [HOME, q_to]:
             self.move(q)
