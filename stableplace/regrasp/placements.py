@@ -67,8 +67,8 @@ def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
     other grasps at each: on a collar test part the predicted roll shared no grasp with
     one of its flat faces, rolls 30–60° further shared 24–39. A part the axis test takes
     for one but that has flats (a hex locknut) does not rest at every roll: each turned
-    pose rolls on to where the cloud's centre of mass is lowest (:func:`settle_roll`),
-    and rolls that end within 5° of an earlier one are dropped. The height puts the
+    pose rolls on downhill to the nearest rest of the cloud's centre of mass
+    (:func:`settle_roll`), and rolls that end within 5° of an earlier one are dropped. The height puts the
     turned cloud's lowest point (``points``: the object-frame cloud) where the
     placement's own lowest point is. (The turn is about the axis direction through the
     object origin; xy is the node's to choose.)
