@@ -29,12 +29,20 @@ def initial_placement(obj: RigidObject, rng: np.random.Generator
                       ) -> tuple[np.ndarray, np.ndarray]:
     """A realistic initial placement: where one drop from a random orientation comes to rest.
 
-    The object is then moved back to x = y = 0. Using a drop, rather than the most likely
-    type, gives rare placements their natural share.
+    The object is then moved back so that its centre of mass is above x = y = 0 (see
+    :func:`centred_rest`). Using a drop, rather than the most likely type, gives rare
+    placements their natural share.
     """
     records = drop_object(obj, 1, rng, DropConfig())
     rotation = records.stable_rotation[0]
-    return rotation, resting_position(obj, rotation)
+    return rotation, centred_rest(obj, rotation)
+
+
+def centred_rest(obj: RigidObject, rotation: np.ndarray) -> np.ndarray:
+    """Object-frame origin that rests the rotated object on the table with its centre of
+    mass above x = y = 0, where the cameras and the robot expect the part: a mesh's frame
+    can lie far from the part (a CAD export in its assembly's frame)."""
+    return resting_position(obj, rotation, xy=-(rotation @ obj.com)[:2])
 
 
 def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator
@@ -50,7 +58,7 @@ def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator
         raise StableplaceError(f"{obj.name} has {len(types)} placement types (0–"
                                f"{len(types) - 1}); there is no type {type_id}")
     rotation = types[type_id].rotation
-    return rotation, resting_position(obj, rotation)
+    return rotation, centred_rest(obj, rotation)
 
 
 def observe(source: RigidObject | str | Path, placement: str | int = "initial",

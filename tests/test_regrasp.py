@@ -11,6 +11,7 @@ from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
                                             oracle_types, roll_variants, snap_to_faces)
+from stableplace.regrasp.graph import sample_nodes
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.execute import transit_waypoints
 from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
@@ -53,6 +54,37 @@ def test_shortest_path_uses_shared_grasps_only(oracle_plan):
     for first, second in zip(plan.steps, plan.steps[1:]):
         assert first.place.id == second.pick.id
     assert plan.steps[-1].place.type == goal
+
+
+def test_placement_nodes_put_the_part_where_it_lay(oracle_plan, t_nut):
+    """Nodes yaw the part about its own centre: every placement of the plan has the
+    cloud's centroid at the xy where it lay at first."""
+    planner, plan, _ = oracle_plan
+    _, _, rotation, position, points = t_nut
+    centre = points.mean(axis=0)
+    start = (position + rotation @ centre)[:2]
+    for step in plan.steps:
+        node = step.place
+        np.testing.assert_allclose((node.position + node.rotation @ centre)[:2], start,
+                                   atol=1e-9)
+
+
+def test_sample_nodes_turn_about_the_given_centre_of_a_far_frame():
+    """A part whose frame lies 0.5 m off: each yawed node keeps the part's centre at the
+    xy asked for, where yawing about the frame's origin swings it by tens of cm."""
+    centre = np.array([0.4, -0.3, 0.02])
+    tilted = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
+    types = [PlacementType(0, tilted, 0.01, 1.0)]
+    rng = np.random.default_rng(0)
+    nodes = sample_nodes(types, [(0.5, 0.1)], 6, rng, centre=centre)
+    assert len(nodes) == 6
+    for node in nodes:
+        np.testing.assert_allclose((node.position + node.rotation @ centre)[:2], [0.5, 0.1],
+                                   atol=1e-12)
+        assert node.position[2] == 0.01
+    spread = [np.linalg.norm((n.position + n.rotation @ centre)[:2] - [0.5, 0.1])
+              for n in sample_nodes(types, [(0.5, 0.1)], 6, rng)]
+    assert max(spread) > 0.3
 
 
 def test_the_flip_has_no_one_step_solution(oracle_plan):

@@ -69,7 +69,7 @@ class ExecutionConfig:
     realign_tolerance_deg: float = 0.5
     settle_in_hand_time: float = 0.3  # s of waiting above the place for a swing to die out
     #: m of object motion in the hand that counts as a slip. Generous: a part turning about
-    #: the finger contacts moves its origin by a cm or so and is still held; the re-aim
+    #: the finger contacts moves its centre by a cm or so and is still held; the re-aim
     #: above the place compensates that.
     slip_distance: float = 0.025
     slip_angle_deg: float = 15.0
@@ -206,7 +206,10 @@ class Executor:
         when the place does not track the in-hand pose: with tracking it is compensated
         (the part swings by up to ~15° while the hand turns through a transit)."""
         after = self.object_in_hand()
-        moved = np.linalg.norm(after[:3, 3] - before[:3, 3]) > self.config.slip_distance
+        # Measured at the centre of mass: the mesh frame's origin can lie far from the part,
+        # and then a swing the re-aim compensates would move it by decimetres.
+        com = np.append(self.body.obj.com, 1.0)
+        moved = np.linalg.norm((after @ com - before @ com)[:3]) > self.config.slip_distance
         turned = geodesic_distance(after[:3, :3], before[:3, :3]) \
             > np.deg2rad(self.config.slip_angle_deg)
         return bool(moved or (turned and not self.config.track_in_hand))
@@ -351,7 +354,10 @@ class Executor:
         far more energy and rolls on over the near one (measured: a T-nut on its long side
         stands when released leaned 1° towards its near edge, tips when leaned 2° away).
         """
-        rotation = turn_onto_face(rotation, self.faces, self.config.snap_deg)
+        turned = turn_onto_face(rotation, self.faces, self.config.snap_deg)
+        if self.points is not None:     # turned about the part's centre, not the origin
+            position = position + (rotation - turned) @ self.points.mean(axis=0)
+        rotation = turned
         target = pose_matrix(rotation, position)
         if self.points is None or self.config.lean_fraction <= 0:
             return target

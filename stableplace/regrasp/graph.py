@@ -47,8 +47,16 @@ class Node:
 
 
 def sample_nodes(types: list[PlacementType], positions: list, yaws: int,
-                 rng: np.random.Generator, first_id: int = 1) -> list[Node]:
-    """Every type at ``yaws`` evenly spaced yaws (random common offset) at each xy."""
+                 rng: np.random.Generator, first_id: int = 1,
+                 centre: np.ndarray | None = None) -> list[Node]:
+    """Every type at ``yaws`` evenly spaced yaws (random common offset) at each xy.
+
+    ``centre`` (object frame, default the origin) is the point of the part put at each xy.
+    A mesh's frame may lie far from the part (a CAD export in its assembly's frame): yawing
+    about the frame's origin would swing the part around the table and out of reach, so
+    the planner passes the cloud's centroid.
+    """
+    centre = np.zeros(3) if centre is None else np.asarray(centre, dtype=float)
     nodes = []
     for placement_type in types:
         offset = rng.uniform(0.0, 2 * np.pi / yaws)
@@ -56,7 +64,9 @@ def sample_nodes(types: list[PlacementType], positions: list, yaws: int,
             for k in range(yaws):
                 rotation = rotation_about_z(offset + 2 * np.pi * k / yaws) @ \
                     placement_type.rotation
-                position = np.array([xy[0], xy[1], placement_type.height])
+                shift = rotation @ centre
+                position = np.array([xy[0] - shift[0], xy[1] - shift[1],
+                                     placement_type.height])
                 nodes.append(Node(first_id + len(nodes), placement_type.id, rotation, position))
     return nodes
 

@@ -50,7 +50,9 @@ def placement_quality(placement_type: PlacementType, support: Support,
 @dataclass(frozen=True)
 class PlannerConfig:
     yaws: int = 6                        # sampled yaws per type and table position
-    positions: tuple = ()                # xy of placement nodes; () = the initial xy
+    # xy where placement nodes put the part's centre (its cloud's centroid); () = where
+    # it lies at first
+    positions: tuple = ()
     max_steps: int = 4
     type_paths: int = 6                  # type sequences tried, shortest first
     grasps_per_node: int = 150           # full checks per node at most (drawn at random)
@@ -122,6 +124,7 @@ class RegraspPlanner:
         self.types = {t.id: t for t in types}
         self.rng = rng
         self.points = np.asarray(points, dtype=float)
+        self.centre = self.points.mean(axis=0)
         self.scene = Scene()
         self.scene.set_obstacle(points)
         # Targeted approaches for every type and for the observed initial placement
@@ -207,7 +210,7 @@ class RegraspPlanner:
             for rotation, height, mask in self.variants[type_id]:
                 posed = replace(self.types[type_id], rotation=rotation, height=height)
                 added = sample_nodes([posed], positions, self.config.yaws, self.rng,
-                                     first_id=self._next_id)
+                                     first_id=self._next_id, centre=self.centre)
                 self._next_id += len(added)
                 self._node_masks.update({node.id: mask for node in added})
                 nodes += added
@@ -268,7 +271,7 @@ class RegraspPlanner:
                 worth = masks[path[k - 1]] & masks[group]
                 if k + 1 < len(path):
                     worth |= masks[path[k + 1]] & masks[group]
-                for node in self._nodes(group, position[:2]):
+                for node in self._nodes(group, (position + rotation @ self.centre)[:2]):
                     self._evaluate(node, worth & masks[group])
             if direct and path == [INIT_GROUP, goal_type]:
                 goals = self.graph.one_step_goals(goal_type)
