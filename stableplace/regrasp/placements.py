@@ -120,10 +120,13 @@ def settle_roll(rotation: np.ndarray, axis: np.ndarray, points: np.ndarray, com:
     sampling of a round cloud stays below the tolerance and keeps its roll.
     """
     step = np.deg2rad(step_deg)
+    heights: dict[float, float] = {}     # the first step downhill was already measured
 
     def height(a: float) -> float:
-        turned = np.asarray(rotation) @ _about(axis, a)
-        return float((turned @ com)[2] - np.min(points @ turned.T, axis=0)[2])
+        if a not in heights:
+            turned = np.asarray(rotation) @ _about(axis, a)
+            heights[a] = float((turned @ com)[2] - np.min(points @ turned.T, axis=0)[2])
+        return heights[a]
 
     start = height(angle)
     direction = -1.0 if height(angle - step) < height(angle + step) else 1.0
