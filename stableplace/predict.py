@@ -36,6 +36,9 @@ SCORE_THRESHOLD = 0.92
 @dataclass(frozen=True)
 class PredictConfig:
     noises: int = 1024                 # G's outputs per cloud (paper: 1024)
+    # Standard deviation of G's input noise (trained with 1). Wider draws reach G's rarer
+    # outputs; 1.5 and 2 did not help on the validation sets (docs/results.md attempt 21).
+    noise_scale: float = 1.0
     points: int = 1024                 # points fed to the networks
     # G outputs whose gravity directions are closer than duplicate_deg are refined once; at
     # most max_orientations go to R and D. 10° rather than 3°: on the 22 validation parts
@@ -296,6 +299,7 @@ class Pipeline:
         generator = torch.Generator(device=self.device).manual_seed(self.config.seed)
         model = self.stages.generator
         noise = model.sample_noise(1, self.config.noises, generator, self.device)
+        noise = noise * self.config.noise_scale
         return model(points[None], noise)[0]
 
     def generate_distinct(self, points: torch.Tensor) -> torch.Tensor:

@@ -378,3 +378,18 @@ def test_rescue_keeps_doubted_hull_rests_that_no_kept_placement_covers():
     # Nothing kept: the best doubted hull rest and the ones apart from it.
     assert rescue_uncovered_hull_rests([], candidates, 0.5, 0.92, 15.0) == [covered,
                                                                             uncovered]
+
+
+def test_noise_scale_sets_the_spread_of_the_generators_draws(untrained, box_cloud):
+    """Scale 0 feeds G one noise vector K times (K equal outputs); scale 1 is the trained
+    N(0, 1); the draws are the same numbers scaled, so a given seed explores along the
+    same directions at every scale."""
+    def outputs(scale):
+        pipeline = Pipeline(untrained, PredictConfig(noises=16, noise_scale=scale))
+        return pipeline.generate(pipeline.normalised_input(box_cloud)[0])
+
+    still, plain = outputs(0.0), outputs(1.0)
+    assert torch.allclose(still, still[0].expand_as(still), atol=1e-6)
+    assert (plain - plain[0]).abs().amax() > 1e-3
+    default = Pipeline(untrained, PredictConfig(noises=16))
+    assert torch.equal(default.generate(default.normalised_input(box_cloud)[0]), plain)
