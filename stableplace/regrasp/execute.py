@@ -67,6 +67,10 @@ class ExecutionConfig:
     #: many more times, until the part hangs within ``realign_tolerance_deg`` of its target.
     realign_passes: int = 4
     realign_tolerance_deg: float = 0.5
+    #: rad: a re-aim that needs a larger move of some joint is not taken (IK is seeded with
+    #: the planned configuration and can answer on another branch; swinging the wrist
+    #: round a few cm above the table flung a square nut 0.7 m).
+    realign_max_joint_move: float = 0.5
     settle_in_hand_time: float = 0.3  # s of waiting above the place for a swing to die out
     #: m of object motion in the hand that counts as a slip. Generous: a part turning about
     #: the finger contacts moves its centre by a cm or so and is still held; the re-aim
@@ -220,6 +224,11 @@ class Executor:
     def _hand_touches_table(self) -> bool:
         return any(point[3] in TABLE_CHECKED_LINKS for point in
                    self.client.getContactPoints(self.scene.robot, self.scene.world.plane))
+
+    def _held(self) -> bool:
+        """The part touches a finger (a finger's link index is its joint's)."""
+        return any(point[4] in FINGER_JOINTS for point in
+                   self.client.getContactPoints(self.body.uid, self.scene.robot))
 
     def _touching(self) -> bool:
         """What a force sensor in the wrist feels: the held part or the hand on the table."""
@@ -404,6 +413,9 @@ class Executor:
                     ends = self._descent_ends(tcp_target[:3, :3], tcp_target[:3, 3], q)
                 if ends is None:
                     return "IK failed for the place descent"
+            if q_above is not None and np.max(np.abs(ends[0] - self.scene.arm())) \
+                    > config.realign_max_joint_move:
+                break                   # keep the last aim: the hand is already there
             q_above, q_below, depth = ends
             self.move(q_above)
             self.wait(config.settle_in_hand_time)
@@ -411,6 +423,11 @@ class Executor:
             if not config.track_in_hand or geodesic_distance(held, target[:3, :3]) \
                     <= np.deg2rad(config.realign_tolerance_deg):
                 break
+        # The part can leave the hand on the way to the place (a swing the re-aims turn the
+        # hand after); then it already lies on the table, the guarded descent would stop at
+        # once and the part count as placed, and tipped, wherever it fell.
+        if not self._held():
+            return "the part fell out of the hand above the place"
         span = config.descent_start + depth
         stopped = self.move(q_below, duration=span / config.cartesian_speed,
                             stop=self._touching)
