@@ -4,16 +4,18 @@ import numpy as np
 import pybullet
 import pytest
 import torch
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
+from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
                                             oracle_types, roll_variants, snap_to_faces)
 from stableplace.regrasp.graph import sample_nodes
 from stableplace.regrasp.planner import RegraspPlanner
-from stableplace.regrasp.execute import transit_waypoints
+from stableplace.regrasp.execute import Executor, transit_waypoints
 from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
 from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
                                         table_contact_points)
@@ -378,3 +380,26 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     assert angle_between(gravity_direction(final), goal.down) <= np.deg2rad(15)
     # The goal is a flip: the object's gravity direction turns by more than 90°.
     assert angle_between(gravity_direction(final), gravity_direction(rotation)) > np.pi / 2
+
+
+def test_the_executor_feels_a_part_between_its_fingers_and_not_one_on_the_table():
+    """``Executor._held`` (the check before a place descent) on real contacts: a box
+    closed on from above is held; the same box lying 20 cm away is not."""
+    obj = RigidObject("box", "test-solid", trimesh.creation.box((0.02, 0.02, 0.03)))
+    down = np.diag([1.0, -1.0, -1.0])            # TCP approach (its z) pointing down
+    with Scene() as scene, Scene() as planning:
+        body = scene.world.add_object(obj)
+        scene.world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.015]))
+        q = scene.solve_ik(down, np.array([0.0, 0.0, 0.02]), np.random.default_rng(0))
+        assert q is not None
+        scene.set_arm(q)
+        executor = Executor(scene, body, planning)
+        assert not executor._held()                 # open fingers, 30 mm apart from it
+        executor._fingers(0.0, executor.config.grip_force)
+        executor.wait(0.5)
+        assert executor._held()
+        executor._fingers(0.08, executor.config.grip_force)
+        executor.wait(0.5)
+        scene.world.set_pose(body, np.eye(3), np.array([0.2, 0.2, 0.015]))
+        executor.wait(0.1)
+        assert not executor._held()
