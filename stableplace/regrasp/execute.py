@@ -423,9 +423,9 @@ class Executor:
             if not config.track_in_hand or geodesic_distance(held, target[:3, :3]) \
                     <= np.deg2rad(config.realign_tolerance_deg):
                 break
-        # The part can leave the hand on the way to the place (a swing the re-aims turn the
-        # hand after); then it already lies on the table, the guarded descent would stop at
-        # once and the part count as placed, and tipped, wherever it fell.
+        # A part that left the hand on the way (thrown by a wrist swing, say) already lies
+        # on the table: the guarded descent would stop at once and count it as placed, and
+        # tipped, wherever it fell.
         if not self._held():
             return "the part fell out of the hand above the place"
         span = config.descent_start + depth
