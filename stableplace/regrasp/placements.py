@@ -70,9 +70,9 @@ def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
     pose rolls on downhill to the nearest rest of the cloud's centre of mass
     (:func:`settle_roll`), and rolls that end within 5° of an earlier one are dropped.
     The height puts the turned cloud's lowest point (``points``: the object-frame
-    cloud) where the placement's own lowest point is. (The turn is about the axis direction through the
-    object origin; a node puts the cloud's centroid at its xy, so where that line passes
-    does not matter.)
+    cloud) where the placement's own lowest point is. (The turn is about the axis
+    direction through the object origin; a node puts the cloud's centroid at its xy, so
+    where that line passes does not matter.)
     """
     from stableplace.regrasp.support import com_estimate
     own = [(placement_type.rotation, placement_type.height)]
