@@ -16,13 +16,15 @@ RUNS ?= out/runs
 
 venv: $(STAMP)
 
-# Reinstall when the package metadata changes; torch comes first so that pip takes the
-# CPU wheel of the pinned version instead of a CUDA build.
-$(STAMP): pyproject.toml
+# Reinstall when the package metadata or the constraints change; torch comes first so that
+# pip takes the CPU wheel of the pinned version instead of a CUDA build. constraints.txt
+# holds every other package at the version the documented figures were made with: an
+# unpinned numpy or scipy changed planning results between two machines.
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
 demo: $(STAMP)
