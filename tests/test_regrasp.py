@@ -403,3 +403,30 @@ def test_the_executor_feels_a_part_between_its_fingers_and_not_one_on_the_table(
         scene.world.set_pose(body, np.eye(3), np.array([0.2, 0.2, 0.015]))
         executor.wait(0.1)
         assert not executor._held()
+
+
+def test_the_release_check_tells_a_part_left_on_the_table_from_one_that_rose_with_the_hand():
+    """``Executor._left_on_table`` (the check after release) on real physics: a box still
+    closed on when the hand rises 5 cm came away with it; the same box released first and
+    then risen from stays on the table."""
+    obj = RigidObject("box", "test-solid", trimesh.creation.box((0.02, 0.02, 0.03)))
+    down = np.diag([1.0, -1.0, -1.0])            # TCP approach (its z) pointing down
+    with Scene() as scene, Scene() as planning:
+        body = scene.world.add_object(obj)
+        scene.world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.015]))
+        q = scene.solve_ik(down, np.array([0.0, 0.0, 0.02]), np.random.default_rng(0))
+        q_up = scene.solve_ik(down, np.array([0.0, 0.0, 0.07]), np.random.default_rng(0),
+                              seeds=(q,), restarts=0)
+        assert q is not None and q_up is not None
+        scene.set_arm(q)
+        executor = Executor(scene, body, planning)
+        executor._fingers(0.0, executor.config.grip_force)
+        executor.wait(0.5)
+        executor.move(q_up)
+        assert scene.world.pose(body)[1][2] > 0.05        # it really rose with the hand
+        assert not executor._left_on_table()
+        executor.move(q)
+        executor._fingers(0.08, executor.config.grip_force)
+        executor.wait(0.5)
+        executor.move(q_up)
+        assert executor._left_on_table()

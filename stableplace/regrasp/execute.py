@@ -455,9 +455,13 @@ class Executor:
         if self._cartesian(tcp_rotation, tcp + config.rise_height * up, self.scene.arm(),
                            4 * config.cartesian_speed) is None:
             self.move(step.place_solution.q_lift)
-        # A part wedged between the open fingers rises with the hand (seen on a flanged
-        # block bearing stood on its end); counted as placed, it would fall later, anywhere.
-        self.wait(config.settle_in_hand_time)
-        if not self._object_touches_table():
+        if not self._left_on_table():
             return "the part came away with the hand on release"
         return ""
+
+    def _left_on_table(self) -> bool:
+        """After the hand has opened and risen: the part rests on the table. A part wedged
+        between the open fingers rises with the hand (seen on a flanged block bearing stood
+        on its end); counted as placed, it would fall later, anywhere."""
+        self.wait(self.config.settle_in_hand_time)
+        return self._object_touches_table()
