@@ -76,6 +76,7 @@ def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
     (("--objects", "no_such_part"), "no_such_part"),
     (("--objects", "t_nut:0", "--scale", "-2"), "scale"),
     (("--objects", "t_nut:0", "--placements", "guessed"), "placements"),
+    (("--objects", "t_nut:0,parts/missing.obj"), "no such file or folder: parts/missing.obj"),
 ])
 def test_evaluate_regrasp_argument_errors(args, message):
     result = run("evaluate-regrasp", *args)
@@ -107,3 +108,20 @@ def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tm
     oracle = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64,
                  "--placements", "oracle", "-o", out)
     assert oracle.returncode == 2 and "other settings" in oracle.stderr
+
+
+def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_path):
+    """A mesh file in ``--objects`` is one more part, named by its stem: the finished
+    record of that name is resumed (nothing recomputed), so the file was loaded."""
+    out = tmp_path / "results.json"
+    objects = f"{t_nut_mesh},key:1"
+    settings = {"objects": objects, "per_category": 2, "tasks": 1, "noises": 64, "seed": 0,
+                "scale": 1.0, "placements": "predicted"}
+    finished = [{"object": name, "category": "x", "task": 0, "success": False, "steps": 0,
+                 "time": 1.0, "reason": f"marker {name}", "unconstrained_draws": 0}
+                for name in ("t_nut", "key-test-0001")]
+    out.write_text(json.dumps({"settings": settings, "records": finished}))
+    result = run("evaluate-regrasp", "--objects", objects, "--noises", 64, "-o", out, "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert [r["object"] for r in data["records"]] == ["t_nut", "key-test-0001"]

@@ -106,7 +106,8 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
 
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.parallel import Executor, run_tasks
-    from stableplace.regrasp.experiment import ExperimentConfig, summarize, test_objects
+    from stableplace.regrasp.experiment import (ExperimentConfig, experiment_objects,
+                                                 summarize)
     from stableplace.regrasp.task import RegraspConfig, check_placement_source
     if tasks < 1 or per_category < 1:
         raise StableplaceError("--tasks and --per-category must be at least 1")
@@ -116,7 +117,7 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
                               regrasp=RegraspConfig(noises=noises))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
                 "noises": noises, "seed": seed, "scale": scale, "placements": placements}
-    parts = test_objects(objects, per_category, scale)
+    parts = experiment_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}
     if out is not None and Path(out).is_file():
         try:
