@@ -37,8 +37,8 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     """Run the demo into ``out``; returns a short human-readable summary."""
     from stableplace.observation import initial_placement
     from stableplace.predict import Pipeline, verify
-    from stableplace.regrasp.placements import predicted_types
-    from stableplace.regrasp.task import regrasp_predict_config, run_regrasp
+    from stableplace.regrasp.task import (regrasp_predict_config, run_regrasp,
+                                          types_from_prediction)
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
     out = Path(out)
@@ -60,7 +60,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
         rotation_in, position_in = initial_placement(obj, rng)
         cloud = observe_placement(obj, rotation_in, position_in, ObservationConfig(), rng)
         prediction = pipeline.predict(cloud)
-        types = predicted_types(prediction, rotation_in, position_in)
+        types = types_from_prediction(prediction, cloud, rotation_in, position_in)
         plan = (run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
                             rotation_in, position_in, "flip", np.random.default_rng(seed))
                 if len(types) > 1 else {"plan": None, "reason": "fewer than two types"})

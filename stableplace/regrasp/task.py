@@ -9,7 +9,7 @@ from the plan (a few mm, a few degrees of yaw) therefore does not break the next
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,15 +36,23 @@ REGRASP_DUPLICATE_DEG = 3.0
 REGRASP_RESCUE_THRESHOLD = 1.0
 
 
-def regrasp_predict_config(noises: int, seed: int, max_orientations: int | None = None):
-    """The pipeline's settings with the regrasp side's de-duplication and no rescue
-    (``max_orientations`` None: the pipeline's default); the demo and
-    :func:`placement_types` share it."""
+#: Distinct orientations of G that reach R and D for regrasping (``predict``: 64, a CPU
+#: budget): the narrow intermediate placements a flip needs, like a T-nut on its long side,
+#: are rare outputs of G and fall out of the first 64.
+REGRASP_MAX_ORIENTATIONS = 256
+#: A predicted type is turned onto the nearest resting face of the cloud's hull within
+#: this angle (:func:`stableplace.regrasp.placements.snap_to_faces`).
+REGRASP_SNAP_DEG = 8.0
+
+
+def regrasp_predict_config(noises: int, seed: int,
+                           max_orientations: int = REGRASP_MAX_ORIENTATIONS):
+    """The pipeline's settings with the regrasp side's de-duplication, orientation budget
+    and no rescue; the demo and :func:`placement_types` share it."""
     from stableplace.predict import PredictConfig
-    config = PredictConfig(noises=noises, seed=seed, duplicate_deg=REGRASP_DUPLICATE_DEG,
-                           hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD)
-    return config if max_orientations is None else replace(config,
-                                                           max_orientations=max_orientations)
+    return PredictConfig(noises=noises, seed=seed, duplicate_deg=REGRASP_DUPLICATE_DEG,
+                         hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD,
+                         max_orientations=max_orientations)
 
 
 @dataclass(frozen=True)
@@ -75,22 +83,19 @@ def check_placement_source(source: str) -> str:
 
 
 def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: int = 1024,
-                    seed: int = 0, pipeline=None, max_orientations: int = 256,
-                    snap_deg: float = 8.0) -> list[PlacementType]:
+                    seed: int = 0, pipeline=None,
+                    max_orientations: int = REGRASP_MAX_ORIENTATIONS,
+                    snap_deg: float = REGRASP_SNAP_DEG) -> list[PlacementType]:
     """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
 
     Predicted types for regrasping differ from ``stableplace predict``'s in four documented
     ways (docs/regrasp.md), all on the regrasp side only: no rescued hull faces
     (:data:`REGRASP_RESCUE_THRESHOLD`), G's outputs de-duplicated at
-    :data:`REGRASP_DUPLICATE_DEG`, up to ``max_orientations``
-    distinct orientations go to R and D (the pipeline's default is 64, a CPU budget: the
-    narrow intermediate placements a flip needs, like a T-nut on its long side, are rare
-    outputs of G and fall out of the first 64), and each type is turned onto the nearest
-    resting face of the observed cloud's hull within ``snap_deg`` (0: not at all)
-    (:func:`stableplace.regrasp.placements.snap_to_faces`, which also drops types the
-    cloud says the part cannot rest in). The score threshold and the other pipeline
-    settings stay the pipeline's. (:func:`run_regrasp` adds the observed placement,
-    :func:`with_observed_type`.)
+    :data:`REGRASP_DUPLICATE_DEG`, up to ``max_orientations`` distinct orientations go to
+    R and D (:data:`REGRASP_MAX_ORIENTATIONS`), and each type is turned onto the nearest
+    resting face of the observed cloud's hull (:func:`types_from_prediction`). The score
+    threshold and the other pipeline settings stay the pipeline's. (:func:`run_regrasp`
+    adds the observed placement, :func:`with_observed_type`.)
     """
     if check_placement_source(source) == "oracle":
         if obj is None:
@@ -99,11 +104,21 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     from stableplace.predict import Pipeline
     pipeline = pipeline or Pipeline(config=regrasp_predict_config(noises, seed,
                                                                   max_orientations))
-    prediction = pipeline.predict(cloud)
-    types = predicted_types(prediction, rotation_in, position_in)
+    types = types_from_prediction(pipeline.predict(cloud), cloud, rotation_in, position_in,
+                                  snap_deg)
     if not types:
         raise PlanningError("the predictor kept no placement above its score threshold")
-    if snap_deg > 0:
+    return types
+
+
+def types_from_prediction(prediction, cloud, rotation_in, position_in,
+                          snap_deg: float = REGRASP_SNAP_DEG) -> list[PlacementType]:
+    """The prediction's types in the object frame of the observation, each turned onto
+    the nearest resting face of the observed cloud's hull within ``snap_deg`` (0: not at
+    all; :func:`stableplace.regrasp.placements.snap_to_faces`, which also drops types the
+    cloud says the part cannot rest in)."""
+    types = predicted_types(prediction, rotation_in, position_in)
+    if types and snap_deg > 0:
         points = (np.asarray(cloud.points) - position_in) @ np.asarray(rotation_in)
         types = snap_to_faces(types, points, max_deg=snap_deg)
     return types
