@@ -1,5 +1,7 @@
 """Manipulation graph, planning and execution of regrasps with the Panda (PyBullet)."""
 
+import contextlib
+
 import numpy as np
 import pybullet
 import pytest
@@ -382,18 +384,27 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     assert angle_between(gravity_direction(final), gravity_direction(rotation)) > np.pi / 2
 
 
-def test_the_executor_feels_a_part_between_its_fingers_and_not_one_on_the_table():
-    """``Executor._held`` (the check before a place descent) on real contacts: a box
-    closed on from above is held; the same box lying 20 cm away is not."""
+@contextlib.contextmanager
+def box_under_the_open_hand():
+    """A 20 × 20 × 30 mm box on the table at the origin, the open hand lowered round it
+    from above: (scene, body, executor, q of the hand there, q 5 cm higher)."""
     obj = RigidObject("box", "test-solid", trimesh.creation.box((0.02, 0.02, 0.03)))
     down = np.diag([1.0, -1.0, -1.0])            # TCP approach (its z) pointing down
     with Scene() as scene, Scene() as planning:
         body = scene.world.add_object(obj)
         scene.world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.015]))
         q = scene.solve_ik(down, np.array([0.0, 0.0, 0.02]), np.random.default_rng(0))
-        assert q is not None
+        q_up = scene.solve_ik(down, np.array([0.0, 0.0, 0.07]), np.random.default_rng(0),
+                              seeds=(q,), restarts=0)
+        assert q is not None and q_up is not None
         scene.set_arm(q)
-        executor = Executor(scene, body, planning)
+        yield scene, body, Executor(scene, body, planning), q, q_up
+
+
+def test_the_executor_feels_a_part_between_its_fingers_and_not_one_on_the_table():
+    """``Executor._held`` (the check before a place descent) on real contacts: a box
+    closed on from above is held; the same box lying 20 cm away is not."""
+    with box_under_the_open_hand() as (scene, body, executor, _, _):
         assert not executor._held()                 # open fingers, 30 mm apart from it
         executor._fingers(0.0, executor.config.grip_force)
         executor.wait(0.5)
@@ -409,17 +420,7 @@ def test_the_release_check_tells_a_part_left_on_the_table_from_one_that_rose_wit
     """``Executor._left_on_table`` (the check after release) on real physics: a box still
     closed on when the hand rises 5 cm came away with it; the same box released first and
     then risen from stays on the table."""
-    obj = RigidObject("box", "test-solid", trimesh.creation.box((0.02, 0.02, 0.03)))
-    down = np.diag([1.0, -1.0, -1.0])            # TCP approach (its z) pointing down
-    with Scene() as scene, Scene() as planning:
-        body = scene.world.add_object(obj)
-        scene.world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.015]))
-        q = scene.solve_ik(down, np.array([0.0, 0.0, 0.02]), np.random.default_rng(0))
-        q_up = scene.solve_ik(down, np.array([0.0, 0.0, 0.07]), np.random.default_rng(0),
-                              seeds=(q,), restarts=0)
-        assert q is not None and q_up is not None
-        scene.set_arm(q)
-        executor = Executor(scene, body, planning)
+    with box_under_the_open_hand() as (scene, body, executor, q, q_up):
         executor._fingers(0.0, executor.config.grip_force)
         executor.wait(0.5)
         executor.move(q_up)
