@@ -12,6 +12,7 @@ import trimesh
 
 from stableplace.errors import MeshError
 from stableplace.objects.meshio import load_object, load_objects, save_mesh
+from stableplace.objects.rigid import DEFAULT_DENSITY
 from stableplace.objects.urdf import load_urdf_mesh, rpy_matrix
 
 # Off-centre so that a centre of mass at the origin cannot pass by accident.
@@ -173,6 +174,31 @@ def test_urdf_fixed_joint_child_is_included_and_unioned(tmp_path, caplog):
     peg_area = 0.5 * sections * radius ** 2 * math.sin(2 * math.pi / sections)
     expected_volume = 0.04 ** 3 + peg_area * (length - 0.01)
     np.testing.assert_allclose(obj.volume, expected_volume, rtol=1e-6)
+
+
+def test_urdf_mass_sets_the_density_and_leaves_the_geometry(tmp_path):
+    """The masses of the base and its fixed children sum to the object's mass; a URDF
+    without any keeps steel's density; the centre of mass is the geometry's either way."""
+    link = """<link name="{name}">
+        <inertial><mass value="{mass}"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0"
+          iyz="0"/><origin xyz="0.5 0 0"/></inertial>
+        <collision><geometry><box size="0.04 0.02 0.02"/></geometry></collision>
+      </link>"""
+    urdf = write_urdf(tmp_path / "two.urdf", link.format(name="base", mass=0.3)
+                      + link.format(name="tip", mass=0.2) + """
+      <joint name="j" type="fixed"><parent link="base"/><child link="tip"/>
+        <origin xyz="0.04 0 0"/></joint>""")
+    obj = load_object(urdf)
+    np.testing.assert_allclose(obj.mass, 0.5, rtol=1e-9)
+    np.testing.assert_allclose(obj.com, [0.02, 0.0, 0.0], atol=1e-9)   # not the 0.5 m origin
+    plain = write_urdf(tmp_path / "plain.urdf", """<link name="base">
+        <collision><geometry><box size="0.04 0.02 0.02"/></geometry></collision></link>""")
+    assert load_object(plain).density == DEFAULT_DENSITY
+    bad = write_urdf(tmp_path / "bad.urdf", link.format(name="base", mass=-1))
+    with pytest.raises(MeshError) as excinfo:
+        load_object(bad)
+    assert_one_line_error(excinfo, bad)
+    assert "must be positive" in str(excinfo.value)
 
 
 def test_urdf_errors_are_one_line(tmp_path):

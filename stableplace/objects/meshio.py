@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import trimesh
@@ -108,7 +108,7 @@ def load_object(path: str | Path, scale: float = 1.0, name: str | None = None,
     if scale != 1.0:
         mesh.apply_scale(scale)
     mesh, from_hull = prepare_mesh(mesh, label=label, allow_hull_fallback=allow_hull_fallback)
-    return RigidObject(
+    obj = RigidObject(
         name=name if name is not None else file_path.stem,
         category=category,
         mesh=mesh,
@@ -116,6 +116,13 @@ def load_object(path: str | Path, scale: float = 1.0, name: str | None = None,
         source=str(file_path.resolve()),
         mass_from_hull=from_hull,
     )
+    if file_path.suffix.lower() == URDF_SUFFIX:
+        from stableplace.objects.urdf import load_urdf_mass
+        mass = load_urdf_mass(file_path)
+        if mass is not None:
+            # The URDF's mass, spread uniformly: what the hand must hold.
+            obj = replace(obj, density=mass / obj.volume)
+    return obj
 
 
 @dataclass(frozen=True)

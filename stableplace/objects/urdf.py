@@ -269,4 +269,27 @@ def load_urdf_mesh(path: Path) -> trimesh.Trimesh:
     return _combine(pieces, label)
 
 
-__all__ = ["load_urdf_mesh", "resolve_mesh_filename", "rpy_matrix"]
+def load_urdf_mass(path: Path) -> float | None:
+    """Total ``<inertial><mass>`` (kg) of the links :func:`load_urdf_mesh` combines; None
+    when none of them has one.
+
+    Only the mass: the inertial origin and inertia are not read, because many URDFs carry
+    placeholders there (pybullet_data's random objects: inertia 1 kg·m² on a 0.1 kg part)
+    and the centre of mass a part rests on matters more than any other number; it comes
+    from the geometry at uniform density, like a mesh file's.
+    """
+    urdf_path = Path(path)
+    label = str(path)
+    root = _parse(urdf_path)
+    links = {link.get("name", ""): link for link in root.findall("link")}
+    joints = _joints(root, label)
+    frames = _rigid_link_frames(_base_link(links, joints, label), joints, label)
+    masses = []
+    for link_name in frames:
+        element = links[link_name].find("inertial/mass") if link_name in links else None
+        if element is not None:
+            masses.append(_positive_floats(element, "value", 1, label)[0])
+    return float(sum(masses)) if masses else None
+
+
+__all__ = ["load_urdf_mass", "load_urdf_mesh", "resolve_mesh_filename", "rpy_matrix"]
