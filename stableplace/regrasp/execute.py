@@ -402,11 +402,7 @@ class Executor:
             else:
                 tcp_target = target @ grasp.pose
             rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
-            # A re-aim starts IK from where the arm stands: seeded with the planned
-            # configuration, it could answer on another branch (and the wrist swing
-            # that takes would throw the part; the joint-move limit below also holds).
-            ends = self._descent_ends(rotation, position,
-                                      q if q_above is None else self.scene.arm())
+            ends = self._descent_ends(rotation, position, q)
             if ends is None:
                 if q_above is not None:
                     break               # keep the last reachable aim
