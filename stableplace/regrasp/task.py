@@ -107,7 +107,8 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     types = types_from_prediction(pipeline.predict(cloud), cloud, rotation_in, position_in,
                                   snap_deg)
     if not types:
-        raise PlanningError("the predictor kept no placement above its score threshold")
+        raise PlanningError("the predictor kept no placement above its score threshold "
+                            "that the observed cloud can rest on")
     return types
 
 
