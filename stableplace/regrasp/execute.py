@@ -78,6 +78,10 @@ class ExecutionConfig:
     slip_distance: float = 0.025
     slip_angle_deg: float = 15.0
     tip_angle_deg: float = 15.0       # gravity direction off the placed type: it tipped over
+    #: The part moved this much between the start of a step and the grasp: the arm knocked
+    #: it on its way (the step fails with ``retry``: the part is picked from where it lies).
+    knock_distance: float = 0.004
+    knock_angle_deg: float = 3.0
     #: Placements whose estimated tipping angle (:mod:`stableplace.regrasp.support`) is below
     #: ``lean_below_deg`` are placed leaned by ``lean_fraction`` of it towards their nearest
     #: support edge (see :meth:`Executor._leaned`).
@@ -97,9 +101,13 @@ class StepOutcome:
     #: node's, height of the object origin) after each phase: where a placement went wrong
     trace: list = field(default_factory=list)
     tipped: bool = False              # placed, but it came to rest in another type
+    #: failed before the part left the table (knocked on the way to the grasp): it lies
+    #: somewhere on the table, and a plan from there may still reach the goal
+    retry: bool = False
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "tipped": self.tipped,
+                "retry": self.retry,
                 "object_rotation": np.round(self.rotation, 8).tolist(),
                 "object_position": np.round(self.position, 8).tolist(),
                 "sim_time": round(self.sim_time, 3),
@@ -107,20 +115,39 @@ class StepOutcome:
                           for phase, angle, height in self.trace]}
 
 
+#: m kept between the arm and ``bodies`` along a transit, where both ends of a segment are
+#: that far from them (an end nearer sets the margin of its segment); and the sampling step
+#: of the check, radians of the largest joint motion. With no margin and 0.05 rad the check
+#: missed a 2 mm dip of the hand into a 12 cm part between two samples of a 2.4 rad segment
+#: (pybullet_data's random object 005, knocked over on the way to its pick).
+TRANSIT_PART_MARGIN = 0.01
+TRANSIT_STEP = 0.02
+
+
 def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = ()
                       ) -> list[np.ndarray] | None:
     """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
 
     Straight when the joint segment is clear of the table and ``bodies`` (checked in the
-    ``planning`` scene); else through HOME. With ``bodies``, the first clear one of:
-    through HOME; HOME turned to the target's base angle; the target with its shoulder
-    raised to HOME's (the last segment then only lowers the arm onto the target); None
-    when none is. A straight segment between far-apart configurations sweeps low: on a
-    58 mm collar test part the way from HOME to an elbow-flipped lift pose knocked the
-    part 0.5 m away.
+    ``planning`` scene, ``TRANSIT_PART_MARGIN`` from ``bodies``); else through HOME. With
+    ``bodies``, the first clear one of: through HOME; HOME turned to the target's base
+    angle; the target with its shoulder raised to HOME's (the last segment then only
+    lowers the arm onto the target); None when none is. A straight segment between
+    far-apart configurations sweeps low: on a 58 mm collar test part the way from HOME to
+    an elbow-flipped lift pose knocked the part 0.5 m away.
     """
+    def clearance(q) -> float:
+        planning.set_arm(q)
+        return planning.clearance(bodies, TRANSIT_PART_MARGIN)
+
     def clear(a, b) -> bool:
-        return planning.path_collision(a, b, bodies, table_margin=0.002) is None
+        # An end nearer than the margin (the lift pose above a tall part, the hand just
+        # after a place) cannot be left or reached with it; 0.1 mm short of that end's
+        # distance, so that the end itself passes.
+        margin = max(0.0, min(TRANSIT_PART_MARGIN, clearance(a), clearance(b)) - 1e-4) \
+            if bodies else 0.0
+        return planning.path_collision(a, b, bodies, step=TRANSIT_STEP, table_margin=0.002,
+                                       margin=margin) is None
 
     q_to = np.asarray(q_to, dtype=float)
     if clear(q_from, q_to):
@@ -218,6 +245,15 @@ class Executor:
             > np.deg2rad(self.config.slip_angle_deg)
         return bool(moved or (turned and not self.config.track_in_hand))
 
+    def _moved_since(self, rotation: np.ndarray, position: np.ndarray) -> bool:
+        """The part no longer lies at (rotation, position), measured at its centre of mass
+        (the mesh frame's origin can lie far from it)."""
+        now_rotation, now_position = self.scene.world.pose(self.body)
+        com = self.body.obj.com
+        moved = np.linalg.norm(now_rotation @ com + now_position - (rotation @ com + position))
+        return bool(moved > self.config.knock_distance or geodesic_distance(
+            now_rotation, rotation) > np.deg2rad(self.config.knock_angle_deg))
+
     def _object_touches_table(self) -> bool:
         return bool(self.client.getContactPoints(self.body.uid, self.scene.world.plane))
 
@@ -313,20 +349,29 @@ class Executor:
             trace.append((phase, self._angle_to(step.place.rotation),
                           float(self.scene.world.pose(self.body)[1][2])))
 
-        def outcome(ok: bool, reason: str = "", tipped: bool = False) -> StepOutcome:
+        def outcome(ok: bool, reason: str = "", tipped: bool = False,
+                    retry: bool = False) -> StepOutcome:
             rotation, position = self.scene.world.pose(self.body)
             return StepOutcome(ok, reason, rotation, position,
-                               self.scene.world.sim_time - start_time, trace, tipped)
+                               self.scene.world.sim_time - start_time, trace, tipped, retry)
 
         # Pick.
+        resting = self.scene.world.pose(self.body)
         self._fingers(grasp.opening, config.grip_force)
         self._transit(self.scene.arm(), pick.q_lift, avoid_part=True)
         self.move(pick.q_approach)
+        if self._moved_since(*resting):
+            return outcome(False, "the arm knocked the part on its way to the grasp",
+                           retry=True)
         self.move(pick.q_grasp, duration=max(0.5, 0.08 / (2 * config.cartesian_speed)))
         self._fingers(0.0, config.grip_force)
         self.wait(config.grip_time)
         note("grasped")
         if self.scene.opening() < 0.2 * grasp.width:
+            if self._moved_since(*resting):
+                self._fingers(grasp.opening, config.grip_force)
+                return outcome(False, "the hand pushed the part away on its final approach",
+                               retry=True)
             return outcome(False, "grasp missed: the fingers closed on nothing")
         held = self.object_in_hand()
         height_before = self.scene.world.pose(self.body)[1][2]

@@ -95,6 +95,7 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
             record.update(success=bool(result.get("success")), reason=result.get("reason", ""),
                           steps=result.get("steps", 0), types=len(types),
                           tipped_placements=result.get("tipped_placements", 0),
+                          knocked=result.get("knocked", 0),
                           planned_steps=len(result["plan"]["steps"]) if result.get("plan")
                           else None,
                           time=round(time.perf_counter() - start, 2),

@@ -203,15 +203,24 @@ class Scene:
                     return f"hand hits arm link {other}"
         return None
 
+    def clearance(self, bodies: tuple[int, ...], up_to: float) -> float:
+        """Smallest distance between the robot in its current joint state and ``bodies``
+        (negative when they overlap), or ``up_to`` when nothing is nearer."""
+        distances = [point[8] for body in bodies
+                     for point in self.client.getClosestPoints(self.robot, body, up_to)]
+        return float(min(distances, default=up_to))
+
     def path_collision(self, q_from, q_to, bodies: tuple[int, ...] = (),
-                       step: float = 0.05, table_margin: float = 0.0) -> str | None:
+                       step: float = 0.05, table_margin: float = 0.0,
+                       margin: float = 0.0) -> str | None:
         """First collision along the straight joint-space segment, checked every ``step``
-        radians of the largest joint motion."""
+        radians of the largest joint motion (``margin`` to ``bodies``, ``table_margin`` to
+        the table)."""
         q_from, q_to = np.asarray(q_from), np.asarray(q_to)
         count = max(2, int(np.ceil(np.max(np.abs(q_to - q_from)) / step)) + 1)
         for alpha in np.linspace(0.0, 1.0, count):
             self.set_arm(q_from + alpha * (q_to - q_from))
-            hit = self.collision(bodies, table_margin=table_margin)
+            hit = self.collision(bodies, margin=margin, table_margin=table_margin)
             if hit is not None:
                 return hit
         return None

@@ -266,6 +266,13 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             step = steps.pop(0)
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
+            if outcome.retry:
+                # Knocked before the grasp: still on the table, so wait until it rests and
+                # plan again from where the tracker sees it (the loop's step budget bounds
+                # the retries).
+                settle(scene.world, body, RestConfig(max_time=4.0))
+                steps = []
+                continue
             if not outcome.ok:
                 reason = outcome.reason
                 break
@@ -284,7 +291,11 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             reason = f"object ended {off:.0f}° from the goal type after {len(executed)} steps"
         if not success and tipped:
             reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
+        knocked = sum(bool(e["outcome"]["retry"]) for e in executed)
+        if not success and knocked:
+            reason += f" (the arm knocked the part {knocked} time{'s' if knocked > 1 else ''}" \
+                      " before a grasp)"
         result.update(executed=executed, steps=len(executed), success=bool(success),
-                      tipped_placements=tipped,
+                      tipped_placements=tipped, knocked=knocked,
                       reason="" if success else reason,
                       final=_pose_dict(rotation, position, planner, goal))
