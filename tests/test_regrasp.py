@@ -17,7 +17,7 @@ from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_a
                                             oracle_types, roll_variants, snap_to_faces)
 from stableplace.regrasp.graph import sample_nodes
 from stableplace.regrasp.planner import RegraspPlanner
-from stableplace.regrasp.execute import Executor, transit_waypoints
+from stableplace.regrasp.execute import TRANSIT_PART_MARGIN, Executor, transit_waypoints
 from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
 from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
                                         table_contact_points)
@@ -160,6 +160,12 @@ def test_the_way_to_a_pick_goes_over_the_part_not_through_it():
         assert len(way) >= 3 and np.allclose(way[-1], q_lift)
         for a, b in zip([HOME, *way], way):
             assert planning.path_collision(a, b, part, table_margin=0.002) is None
+        # The way keeps its margin from the part between the samples of the check too
+        # (sampled 10 times finer here), as far as its ends allow.
+        margin = min(TRANSIT_PART_MARGIN, *(clearance_at(planning, q, part) for q in (HOME, q_lift)))
+        for a, b in zip([HOME, *way], way):
+            for alpha in np.linspace(0.0, 1.0, int(np.max(np.abs(b - a)) / 0.002) + 2):
+                assert clearance_at(planning, a + alpha * (b - a), part) > margin - 0.002
         # Without the part only the table is avoided, as before: through HOME.
         assert len(transit_waypoints(planning, HOME, q_lift)) == 2
         # With the hand touching the part no way is clear, and the caller is told so
@@ -169,6 +175,49 @@ def test_the_way_to_a_pick_goes_over_the_part_not_through_it():
         planning.set_obstacle_pose(np.eye(3), tcp + np.array([0.0, 0.0, 0.02]))
         assert planning.collision(part) is not None
         assert transit_waypoints(planning, HOME, q_lift, part) is None
+
+
+def test_the_way_to_a_pick_does_not_graze_the_part():
+    """A 4 mm cube 4 mm under a finger's path as the arm turns 1 rad from HOME: the
+    segment touches nothing, so a check without margin takes it; the way keeps 1 cm."""
+    q_turned = HOME + np.array([1.0, 0, 0, 0, 0, 0, 0])
+    with Scene() as planning:
+        planning.set_obstacle(box_cloud(np.array([0.004, 0.004, 0.004])))
+        part = (planning.obstacle,)
+        planning.set_arm(0.5 * (HOME + q_turned))
+        rotation, tcp = planning.tcp_pose()
+        planning.set_obstacle_pose(np.eye(3), tcp + 0.04 * rotation[:, 1] - [0.0, 0.0, 0.015])
+        assert 0.0 < clearance_at(planning, 0.5 * (HOME + q_turned), part) < TRANSIT_PART_MARGIN
+        assert planning.path_collision(HOME, q_turned, part) is None
+        way = transit_waypoints(planning, HOME, q_turned, part)
+        assert way is None or len(way) > 1
+
+
+def clearance_at(planning, q, bodies):
+    planning.set_arm(q)
+    return planning.clearance(bodies, 0.05)
+
+
+def test_clearance_follows_a_part_moved_under_the_hand():
+    """``Scene.clearance`` of a slab under the hand pointing straight down: lowered by
+    16 mm it grows by 16 mm; raised into the fingers it is negative; beyond ``up_to`` it
+    is ``up_to``."""
+    with Scene() as planning:
+        planning.set_obstacle(box_cloud(np.array([0.2, 0.2, 0.02])))
+        planning.set_arm(HOME)
+        planning.set_fingers(0.08)
+        _, tcp = planning.tcp_pose()
+        part = (planning.obstacle,)
+
+        def clearance_with_top_at(z, up_to=0.05):
+            planning.set_obstacle_pose(np.eye(3), np.array([tcp[0], tcp[1], z - 0.01]))
+            return planning.clearance(part, up_to)
+
+        near = clearance_with_top_at(tcp[2] - 0.03)
+        assert 0.0 < near < 0.03
+        assert abs(clearance_with_top_at(tcp[2] - 0.046) - (near + 0.016)) < 0.0005
+        assert clearance_with_top_at(tcp[2] + 0.005) < 0.0
+        assert clearance_with_top_at(tcp[2] - 0.046, up_to=near) == near
 
 
 def test_support_margin_of_a_box_is_half_its_narrow_side():
@@ -414,6 +463,23 @@ def test_the_executor_feels_a_part_between_its_fingers_and_not_one_on_the_table(
         scene.world.set_pose(body, np.eye(3), np.array([0.2, 0.2, 0.015]))
         executor.wait(0.1)
         assert not executor._held()
+
+
+def test_the_executor_tells_a_part_the_hand_pushed_from_one_it_only_passed():
+    """``Executor._moved_since`` (the check before a grasp) on real physics: the open hand
+    rising from round a box leaves it where it was; moved sideways at its height, a finger
+    sweeps through it and pushes it away."""
+    with box_under_the_open_hand() as (scene, body, executor, q, q_up):
+        resting = scene.world.pose(body)
+        executor.move(q_up)
+        executor.wait(0.2)
+        assert not executor._moved_since(*resting)
+        executor.move(q)
+        aside = scene.solve_ik(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.05, 0.02]),
+                               np.random.default_rng(0), seeds=(q,), restarts=0)
+        executor.move(aside)
+        executor.wait(0.2)
+        assert executor._moved_since(*resting)
 
 
 def test_the_release_check_tells_a_part_left_on_the_table_from_one_that_rose_with_the_hand():
