@@ -16,7 +16,7 @@ from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
                                             oracle_types, roll_variants, snap_to_faces)
 from stableplace.regrasp.graph import sample_nodes
-from stableplace.regrasp.planner import RegraspPlanner
+from stableplace.regrasp.planner import RegraspPlanner, node_positions
 from stableplace.regrasp.execute import TRANSIT_PART_MARGIN, Executor, transit_waypoints
 from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
 from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
@@ -60,17 +60,38 @@ def test_shortest_path_uses_shared_grasps_only(oracle_plan):
     assert plan.steps[-1].place.type == goal
 
 
-def test_placement_nodes_put_the_part_where_it_lay(oracle_plan, t_nut):
-    """Nodes yaw the part about its own centre: every placement of the plan has the
-    cloud's centroid at the xy where it lay at first."""
-    planner, plan, _ = oracle_plan
+def test_placement_nodes_put_the_part_where_it_lay_and_beside(oracle_plan, t_nut):
+    """Nodes yaw the part about its own centre: every node has the cloud's centroid at
+    the xy where it lay at first or at one of the planner's side positions, and each of
+    those has nodes of every type that got nodes."""
+    planner, _, _ = oracle_plan
     _, _, rotation, position, points = t_nut
     centre = points.mean(axis=0)
     start = (position + rotation @ centre)[:2]
-    for step in plan.steps:
-        node = step.place
-        np.testing.assert_allclose((node.position + node.rotation @ centre)[:2], start,
-                                   atol=1e-9)
+    positions = np.array(node_positions(start, planner.scene.base_position,
+                                        planner.config.side_positions))
+    assert len(positions) == 1 + len(planner.config.side_positions) >= 2
+    for nodes in planner._nodes_of_type.values():
+        at = [int(np.argmin(np.linalg.norm(positions - (n.position + n.rotation @ centre)[:2],
+                                           axis=1))) for n in nodes]
+        for node, k in zip(nodes, at):
+            np.testing.assert_allclose((node.position + node.rotation @ centre)[:2],
+                                       positions[k], atol=1e-9)
+        assert set(at) == set(range(len(positions)))
+
+
+def test_side_positions_are_nearer_the_base_and_beside_and_mirror_with_the_part():
+    base = np.array([-0.5, 0.0, 0.0])
+    offsets = ((-0.15, 0.0), (0.10, 0.15))
+    here, nearer, beside = map(np.array, node_positions((0.03, 0.02), base, offsets))
+    np.testing.assert_allclose(here, [0.03, 0.02])
+    reach = np.linalg.norm(here - base[:2])
+    assert np.linalg.norm(nearer - base[:2]) == pytest.approx(reach - 0.15)
+    assert np.linalg.norm(beside - here) == pytest.approx(np.hypot(0.10, 0.15))
+    assert beside[1] > here[1] + 0.1                  # away from the base's axis
+    mirrored = node_positions((0.03, -0.02), base, offsets)
+    np.testing.assert_allclose(mirrored, [(x, -y) for x, y in (here, nearer, beside)],
+                               atol=1e-12)
 
 
 def test_sample_nodes_turn_about_the_given_centre_of_a_far_frame():

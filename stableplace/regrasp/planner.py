@@ -47,12 +47,34 @@ def placement_quality(placement_type: PlacementType, support: Support,
     return float(np.clip(placement_type.score, 0.0, 1.0)) * wide
 
 
+def node_positions(xy, base_xy, side_positions) -> list[tuple[float, float]]:
+    """Table xy of the planner's nodes: ``xy`` (where the part lies) and each offset of
+    ``side_positions`` from it, (radial, sideways) in metres: radial away from the robot's
+    base at ``base_xy``, sideways across that, towards the side of the base's x axis that
+    ``xy`` lies on (the +y side when on it)."""
+    xy, base_xy = np.asarray(xy, float)[:2], np.asarray(base_xy, float)[:2]
+    radial = xy - base_xy
+    radial = radial / np.linalg.norm(radial) if np.linalg.norm(radial) > 1e-9 \
+        else np.array([1.0, 0.0])
+    across = np.array([-radial[1], radial[0]])
+    if across[1] * (1.0 if xy[1] >= base_xy[1] else -1.0) < 0:
+        across = -across
+    return [tuple(map(float, xy))] + [tuple(map(float, xy + a * radial + b * across))
+                                      for a, b in side_positions]
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     yaws: int = 6                        # sampled yaws per type and table position
     # xy where placement nodes put the part's centre (its cloud's centroid); () = where
-    # it lies at first
+    # it lies at first and the ``side_positions`` from there
     positions: tuple = ()
+    #: m (radial, sideways; :func:`node_positions`) from where the part lies at first,
+    #: where every type also gets nodes: 15 cm nearer the robot's base, and 10 cm beyond
+    #: it and 15 cm further to its side. The arm reaches a part there with other
+    #: approaches: on pybullet_data's random objects the initial placement shared grasps
+    #: with none of the 24–42 nodes at its own xy (docs/regrasp.md, thirteenth session).
+    side_positions: tuple = ((-0.15, 0.0), (0.10, 0.15))
     max_steps: int = 4
     type_paths: int = 6                  # type sequences tried, shortest first
     grasps_per_node: int = 150           # full checks per node at most (drawn at random)
@@ -205,7 +227,8 @@ class RegraspPlanner:
     # -- nodes ------------------------------------------------------------------------
     def _nodes(self, type_id: int, xy) -> list[Node]:
         if type_id not in self._nodes_of_type:
-            positions = list(self.config.positions) or [tuple(xy)]
+            positions = list(self.config.positions) or node_positions(
+                xy, self.scene.base_position, self.config.side_positions)
             nodes = []
             for rotation, height, mask in self.variants[type_id]:
                 posed = replace(self.types[type_id], rotation=rotation, height=height)
