@@ -447,6 +447,11 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     assert result["one_step"] is not None and not result["one_step"]["possible"], result["reason"]
     assert result["success"], result["reason"]
     assert result["steps"] >= 2
+    # Flipped by a placement, not by luck: the last step put the part down in the goal
+    # type and it stayed there (until the thirteenth session this test passed with every
+    # placement tipping over, the third of them into the goal type).
+    last = result["executed"][-1]
+    assert last["place"]["type"] == result["goal_type"] and not last["outcome"]["tipped"]
     final = np.array(result["final"]["rotation"])
     goal = next(t for t in types if t.id == result["goal_type"])
     assert angle_between(gravity_direction(final), goal.down) <= np.deg2rad(15)

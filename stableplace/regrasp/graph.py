@@ -125,7 +125,8 @@ class ManipulationGraph:
         return [g for g in self.goal_nodes(goal_type) if self.graph.has_edge(start, g)]
 
     def shortest_path(self, goal_type: int, start: int = INITIAL,
-                      quality: dict[int, float] | None = None) -> list[int]:
+                      quality: dict[int, float] | None = None,
+                      avoid_types: frozenset = frozenset()) -> list[int]:
         """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
         saying why there is none.
 
@@ -133,7 +134,11 @@ class ManipulationGraph:
         each edge costs 1 + 0.05·((1 − q_a) + (1 − q_b)) with q the placement quality of
         its nodes' types (``quality``, in [0, 1]; :func:`placement_quality`). The penalty
         of a whole path stays below one step for paths of up to 9 steps, so fewer steps
-        always win."""
+        always win. Nodes of ``avoid_types`` (but the start and the goal type's) are left
+        out."""
+        avoid = set(avoid_types) - {goal_type}
+        graph = self.graph.subgraph(n for n, data in self.graph.nodes(data=True)
+                                    if n == start or data["type"] not in avoid)
         if start in self.goal_nodes(goal_type):
             return [start]
         if not self.nodes[start].feasible:
@@ -142,7 +147,7 @@ class ManipulationGraph:
         goals = self.goal_nodes(goal_type)
         if not any(self.nodes[g].feasible for g in goals):
             raise PlanningError(f"no feasible grasp in any placement of goal type {goal_type}")
-        lengths = nx.single_source_shortest_path_length(self.graph, start)
+        lengths = nx.single_source_shortest_path_length(graph, start)
         reachable = [g for g in goals if g in lengths]
         if not reachable:
             raise PlanningError(
@@ -150,12 +155,12 @@ class ManipulationGraph:
                 f"{len(self.nodes) - 1} placements are reachable from the initial one")
         if quality is None:
             best = min(reachable, key=lambda g: (lengths[g], g))
-            return nx.shortest_path(self.graph, start, best)
-        types = nx.get_node_attributes(self.graph, "type")
+            return nx.shortest_path(graph, start, best)
+        types = nx.get_node_attributes(graph, "type")
 
         def cost(a, b, _data):
             return 1.0 + 0.05 * ((1.0 - quality.get(types[a], 1.0))
                                  + (1.0 - quality.get(types[b], 1.0)))
-        distances, paths = nx.single_source_dijkstra(self.graph, start, weight=cost)
+        distances, paths = nx.single_source_dijkstra(graph, start, weight=cost)
         best = min(reachable, key=lambda g: (distances[g], g))
         return paths[best]

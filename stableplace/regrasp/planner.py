@@ -171,12 +171,20 @@ class RegraspPlanner:
         #: Types the cloud says the part cannot rest in (centre of mass outside the
         #: support): never planned through, only started from or aimed at.
         self.cannot_rest = {k for k, support in supports.items() if support.margin < 0}
+        #: Types the part tipped out of when placed in them (told by the executor's closed
+        #: loop, :meth:`avoid`): never planned through again, like ``cannot_rest``.
+        self.avoided: set[int] = set()
         self._nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
 
     def close(self) -> None:
         self.scene.close()
+
+    def avoid(self, type_id: int) -> None:
+        """Plan no more through ``type_id`` (the part tipped over when placed in it: its
+        support is narrower than the cloud shows)."""
+        self.avoided.add(type_id)
 
     def _prefilter(self, rotation, position) -> np.ndarray:
         return prefilter(self.grasps, rotation, position, self.config.feasibility)[0]
@@ -269,7 +277,7 @@ class RegraspPlanner:
         self._evaluated.pop(INITIAL, None)
         initial_mask = self._prefilter(rotation, position)
         groups = self.type_graph(initial_mask)
-        groups.remove_nodes_from(self.cannot_rest - {goal_type})
+        groups.remove_nodes_from((self.cannot_rest | self.avoided) - {goal_type})
         direct = groups.has_edge(INIT_GROUP, goal_type)
         one_step = {"possible": False, "reason": "no grasp candidate is steep enough and "
                     "clear of the table in both the initial and the goal placements"}
@@ -304,7 +312,8 @@ class RegraspPlanner:
                                       "no goal placement shares a feasible grasp with the "
                                       "initial one (IK, collisions)"}
             try:
-                nodes = self.graph.shortest_path(goal_type, quality=self.quality)
+                nodes = self.graph.shortest_path(goal_type, quality=self.quality,
+                                                 avoid_types=frozenset(self.avoided))
             except PlanningError as error:
                 last_error = error
                 continue

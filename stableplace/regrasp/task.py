@@ -276,6 +276,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             if not outcome.ok:
                 reason = outcome.reason
                 break
+            if outcome.tipped and step.place.type != goal:
+                planner.avoid(step.place.type)
             if not _at_node(outcome, step.place, config):
                 # Off the planned node (tipped, or settled elsewhere): replan from where
                 # the tracker sees it. Close to it, the rest of the plan stays valid: its
