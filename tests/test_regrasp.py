@@ -15,7 +15,7 @@ from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
 from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
                                             oracle_types, roll_variants, snap_to_faces)
-from stableplace.regrasp.graph import sample_nodes
+from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.planner import RegraspPlanner, node_positions
 from stableplace.regrasp.execute import TRANSIT_PART_MARGIN, Executor, transit_waypoints
 from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
@@ -92,6 +92,23 @@ def test_side_positions_are_nearer_the_base_and_beside_and_mirror_with_the_part(
     mirrored = node_positions((0.03, -0.02), base, offsets)
     np.testing.assert_allclose(mirrored, [(x, -y) for x, y in (here, nearer, beside)],
                                atol=1e-12)
+
+
+def test_shortest_path_leaves_out_avoided_types_but_never_the_goal():
+    """Two 2-step ways from the start to goal type 3, through type 1 (preferred by its
+    quality) or type 2; avoiding type 1 takes the other, avoiding both leaves none, and
+    avoiding the goal type itself changes nothing."""
+    graph = ManipulationGraph(scene=None, grasps=[])
+    for node_id, type_id in ((INITIAL, 0), (1, 1), (2, 2), (3, 3)):
+        graph.nodes[node_id] = Node(node_id, type_id, np.eye(3), np.zeros(3), feasible={0: None})
+        graph.graph.add_node(node_id, type=type_id)
+    graph.graph.add_edges_from([(INITIAL, 1), (1, 3), (INITIAL, 2), (2, 3)], grasps=[0])
+    quality = {1: 1.0, 2: 0.5}
+    assert graph.shortest_path(3, quality=quality) == [INITIAL, 1, 3]
+    assert graph.shortest_path(3, quality=quality, avoid_types=frozenset({1})) == [INITIAL, 2, 3]
+    assert graph.shortest_path(3, quality=quality, avoid_types=frozenset({1, 3})) == [INITIAL, 2, 3]
+    with pytest.raises(PlanningError, match="no shared grasp leads to goal type 3"):
+        graph.shortest_path(3, quality=quality, avoid_types=frozenset({1, 2}))
 
 
 def test_sample_nodes_turn_about_the_given_centre_of_a_far_frame():
@@ -183,7 +200,8 @@ def test_the_way_to_a_pick_goes_over_the_part_not_through_it():
             assert planning.path_collision(a, b, part, table_margin=0.002) is None
         # The way keeps its margin from the part between the samples of the check too
         # (sampled 10 times finer here), as far as its ends allow.
-        margin = min(TRANSIT_PART_MARGIN, *(clearance_at(planning, q, part) for q in (HOME, q_lift)))
+        margin = min(TRANSIT_PART_MARGIN,
+                     *(clearance_at(planning, q, part) for q in (HOME, q_lift)))
         for a, b in zip([HOME, *way], way):
             for alpha in np.linspace(0.0, 1.0, int(np.max(np.abs(b - a)) / 0.002) + 2):
                 assert clearance_at(planning, a + alpha * (b - a), part) > margin - 0.002
