@@ -18,6 +18,8 @@ def test_demo_flips_the_t_nut_and_writes_a_report_that_renders(tmp_path):
     assert summary["success"] is True and summary["steps_executed"] >= 2
     plan = json.loads((out / "plan.json").read_text())
     assert plan["success"] and len(plan["executed"]) == summary["steps_executed"]
+    last = plan["executed"][-1]                        # flipped by a placement, not a tip
+    assert last["place"]["type"] == plan["goal_type"] and not last["outcome"]["tipped"]
     for step in plan["executed"]:
         assert {"grasp", "pick", "place"} <= set(step)
         assert len(step["pick"]["joints"]["q_grasp"]) == 7
