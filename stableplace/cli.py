@@ -465,8 +465,10 @@ def evaluate_regrasp_command(
             typer.echo(f"{r['object']:<32} {verdict:<5} "
                        f"steps {r['steps']}  {r.get('time', 0):6.1f} s  {r['reason']}")
         s = data["summary"]
-        typer.echo(f"success {s['successes']}/{s['tasks']}, mean steps {s['mean_steps']}, "
-                   f"mean time {s['mean_time_s']} s")
+        lucky = s.get("successes_ended_by_tip", 0)
+        typer.echo(f"success {s['successes']}/{s['tasks']}"
+                   + (f" ({lucky} by a tip into the goal type)" if lucky else "")
+                   + f", mean steps {s['mean_steps']}, mean time {s['mean_time_s']} s")
 
 
 # -- demo ---------------------------------------------------------------------------------

@@ -96,6 +96,9 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
                           steps=result.get("steps", 0), types=len(types),
                           tipped_placements=result.get("tipped_placements", 0),
                           knocked=result.get("knocked", 0),
+                          # the goal reached by a placement that tipped over into it: luck
+                          ended_by_tip=bool(result.get("executed"))
+                          and bool(result["executed"][-1]["outcome"]["tipped"]),
                           planned_steps=len(result["plan"]["steps"]) if result.get("plan")
                           else None,
                           time=round(time.perf_counter() - start, 2),
@@ -112,6 +115,7 @@ def summarize(records: list[dict]) -> dict:
     counted = [r for r in records if r.get("success") is not None]
     done = [r for r in counted if r["success"]]
     return {"tasks": len(counted), "successes": len(done),
+            "successes_ended_by_tip": sum(bool(r.get("ended_by_tip")) for r in done),
             "success_rate": round(len(done) / len(counted), 4) if counted else None,
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
             "mean_time_s": round(float(np.mean([r["time"] for r in counted])), 2)
