@@ -125,3 +125,15 @@ def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert [r["object"] for r in data["records"]] == ["t_nut", "key-test-0001"]
+
+
+def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
+    from stableplace.regrasp.experiment import summarize
+    records = [{"success": True, "ended_by_tip": True, "steps": 3, "time": 1.0, "reason": ""},
+               {"success": True, "ended_by_tip": False, "steps": 2, "time": 1.0, "reason": ""},
+               {"success": False, "ended_by_tip": True, "steps": 6, "time": 1.0,
+                "reason": "tipped"},
+               {"success": None, "steps": 0, "reason": "every draw was solvable in one step"}]
+    summary = summarize(records)
+    assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"]) \
+        == (3, 2, 1)
