@@ -66,6 +66,11 @@ class RegraspConfig:
     #: A placed object this close to its planned node continues the plan; else replanned.
     node_distance: float = 0.008
     node_angle_deg: float = 5.0
+    #: A type the part tipped out of this many times on release is not planned through
+    #: again (0: never avoided). Twice: one tip can be bad luck (`collar-test-0000` of the
+    #: flip experiment tips off its side once, stays the second time and flips), and the
+    #: acceptance T-nut's long side, which tips every time, still leaves 2 of the 6 steps.
+    avoid_after_tips: int = 2
     #: Complete the cloud with the unseen face it rests on (support.table_contact_points)
     #: before grasps are sampled.
     table_contact: bool = True
@@ -253,6 +258,7 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         executor = Executor(scene, body, planner.scene, config.execution, points=planner.points)
         reason = ""
         steps = list(plan.steps)
+        tips: dict[int, int] = {}         # placement type → times the part tipped out of it
         for index in range(config.max_executed_steps):
             rotation, position = scene.world.pose(body)
             if planner.in_type(rotation, goal):
@@ -276,8 +282,13 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             if not outcome.ok:
                 reason = outcome.reason
                 break
-            if outcome.tipped and step.place.type != goal:
-                planner.avoid(step.place.type)
+            # Tipped out of its type, not rolled within it (a ring on its side rolls and
+            # is still on its side: tipped by the gravity direction, not by the type).
+            if outcome.tipped and step.place.type != goal \
+                    and not planner.in_type(outcome.rotation, step.place.type):
+                tips[step.place.type] = tips.get(step.place.type, 0) + 1
+                if 0 < config.avoid_after_tips <= tips[step.place.type]:
+                    planner.avoid(step.place.type)
             if not _at_node(outcome, step.place, config):
                 # Off the planned node (tipped, or settled elsewhere): replan from where
                 # the tracker sees it. Close to it, the rest of the plan stays valid: its
