@@ -171,8 +171,8 @@ class RegraspPlanner:
         #: Types the cloud says the part cannot rest in (centre of mass outside the
         #: support): never planned through, only started from or aimed at.
         self.cannot_rest = {k for k, support in supports.items() if support.margin < 0}
-        #: Types the part tipped out of when placed in them (told by the executor's closed
-        #: loop, :meth:`avoid`): never planned through again, like ``cannot_rest``.
+        #: Types the part kept tipping out of when placed in them (the closed loop says
+        #: so, :meth:`avoid`): never planned through again, like ``cannot_rest``.
         self.avoided: set[int] = set()
         self._nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
