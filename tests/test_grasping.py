@@ -133,3 +133,100 @@ def test_points_inside_hand_agrees_with_a_plain_half_space_test():
     assert 100 < found.sum() < len(points)
     # The fingers' hull vertices are inside (on the boundary of) the model.
     assert points_inside_hand(finger_points(opening), opening, 1e-9).all()
+
+
+def _outermost_naive(points, pairs, reach_ahead, reach_behind, half_width, thickness,
+                     margin, approaches):
+    """One pair, one approach, one point at a time."""
+    keep = []
+    for i, j in pairs:
+        a, b = points[i], points[j]
+        centre, half = (a + b) / 2, np.linalg.norm(b - a) / 2
+        axis = (b - a) / (2 * half)
+        helper = np.eye(3)[np.argmin(np.abs(axis))]
+        e1 = np.cross(axis, helper) / np.linalg.norm(np.cross(axis, helper))
+        e2 = np.cross(axis, e1)
+        reachable = False
+        for angle in 2 * np.pi * np.arange(approaches) / approaches:
+            approach = np.cos(angle) * e1 + np.sin(angle) * e2
+            side = np.cross(axis, approach)
+            blocked = False
+            for point in points:
+                rel = point - centre
+                along = abs(rel @ axis)
+                if half + margin < along < half + thickness and \
+                        -reach_behind <= rel @ approach <= reach_ahead and \
+                        abs(rel @ side) <= half_width:
+                    blocked = True
+                    break
+            reachable |= not blocked
+        keep.append(reachable)
+    return np.array(keep)
+
+
+def test_outermost_agrees_with_a_pair_by_pair_loop():
+    from stableplace.grasping.candidates import outermost
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.03, 0.03, (150, 3))
+    pairs = rng.choice(len(points), (60, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    args = dict(reach_ahead=0.003, reach_behind=0.008, half_width=0.008,
+                finger_thickness=0.025, margin=0.002, approaches=8)
+    fast = outermost(points, pairs, chunk=7, **args)
+    naive = _outermost_naive(points, pairs, *args.values())
+    assert np.array_equal(fast, naive)
+    assert 0 < fast.sum() < len(fast)
+
+
+def _boss_on_plate(rng, contact_height):
+    """A 30 mm cube standing on a 70 × 70 × 5 mm plate (top at z = 2.5 mm), and the index
+    pair of two points on opposite side walls of the cube at ``contact_height``."""
+    plate = box_surface(3000, rng) * np.array([70, 70, 5]) / BOX / 1000
+    cube = box_surface(2000, rng) * 0.030 / BOX
+    cube[:, 2] += 0.0025 + 0.015
+    contacts = np.array([[-0.015, 0.0, contact_height], [0.015, 0.0, contact_height]])
+    points = np.vstack([plate, cube[cube[:, 2] > 0.0026], contacts])
+    return points, np.array([[len(points) - 2, len(points) - 1]])
+
+
+def test_fingers_from_above_reach_a_boss_standing_on_a_plate_but_none_reach_a_bore():
+    """Per approach, not a disc round the closing line: fingers coming down beside the
+    cube end above the plate, 5.5 mm below the contacts; fingertips reaching 6 mm hit it,
+    and from every other side a pad has the plate or the cube under it. Across the inside
+    of a ring the fingers meet the wall from every side."""
+    from stableplace.grasping.candidates import outermost
+    rng = np.random.default_rng(5)
+    points, pairs = _boss_on_plate(rng, 0.008)
+    assert outermost(points, pairs, reach_ahead=0.002).all()
+    assert not outermost(points, pairs, reach_ahead=0.006).any()
+    angle = rng.uniform(0, 2 * np.pi, 4000)
+    radius = rng.choice([0.010, 0.014], 4000)          # bore 20 mm, wall 4 mm
+    ring = np.stack([radius * np.cos(angle), radius * np.sin(angle),
+                     rng.uniform(-0.01, 0.01, 4000)], axis=1)
+    ring = np.vstack([ring, [[0.010, 0.0, 0.0], [-0.010, 0.0, 0.0]]])
+    assert not outermost(ring, np.array([[len(ring) - 2, len(ring) - 1]]),
+                         reach_ahead=0.002).any()
+
+
+def test_a_low_boss_on_a_plate_gets_pairs_across_it_only_from_the_partial_ones():
+    """An 8 mm cube on a 5 mm plate: a pair across the cube has the plate within a pad's
+    disc beyond its contacts (but where the sparse cloud leaves a gap), so it is
+    :func:`outermost`'s per-approach check (fingers from above end above the plate) that
+    keeps them."""
+    rng = np.random.default_rng(2)
+    plate = box_surface(900, rng) * np.array([60, 60, 5]) / BOX / 1000
+    cube = box_surface(700, rng) * np.array([30, 30, 8]) / BOX / 1000
+    cube[:, 2] += 0.0025 + 0.004
+    points = np.vstack([plate, cube[cube[:, 2] > 0.0026]])
+    normals = estimate_normals(points)
+
+    def across_cube(config):
+        pairs = antipodal_pairs(points, normals, np.random.default_rng(4), config)
+        first, second = points[pairs[:, 0]], points[pairs[:, 1]]
+        horizontal = np.abs(first[:, 2] - second[:, 2]) < 0.002
+        narrow = np.linalg.norm(second - first, axis=1) < 0.035     # not across the plate
+        return int(np.sum(horizontal & narrow & (first[:, 2] > 0.003)))
+
+    only_all_round, with_partial = across_cube(GraspConfig(partial_pairs=0)), \
+        across_cube(GraspConfig())
+    assert with_partial >= only_all_round + 5

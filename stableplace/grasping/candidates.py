@@ -34,6 +34,9 @@ class GraspConfig:
     cloud_points: int = 1500       # the cloud is subsampled to this many points first
     anchors: int = 400             # points tried as the first contact
     pairs: int = 160               # antipodal pairs kept, spread out (diverse_subset)
+    #: and at most this many of those that fingers reach only from some approaches
+    #: (:func:`outermost`, e.g. the walls of a boss on a plate), spread out likewise.
+    partial_pairs: int = 80
     approaches: int = 12           # evenly spread approaches per pair and closing sign
     #: How far the contacts lie in front of the TCP, towards the fingertips: the Panda's
     #: pads span about −9 … +6 mm around it, and on flat parts lying on the table only
@@ -73,7 +76,9 @@ class Grasp:
 
 def antipodal_pairs(points: np.ndarray, normals: np.ndarray, rng: np.random.Generator,
                     config: GraspConfig) -> np.ndarray:
-    """Index pairs (i, j) of antipodal points: (P, 2), at most ``config.pairs`` of them.
+    """Index pairs (i, j) of antipodal points: (P, 2), at most ``config.pairs`` that
+    fingers reach from any approach (:func:`reachable_all_round`) and
+    ``config.partial_pairs`` that they reach only from some (:func:`outermost`).
 
     With outward normals and d the unit vector from i to j, i is antipodal to j when
     n_i·d ≤ −cos(cone) and n_j·d ≥ cos(cone).
@@ -91,16 +96,26 @@ def antipodal_pairs(points: np.ndarray, normals: np.ndarray, rng: np.random.Gene
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
     pairs = np.unique(np.sort(pairs, axis=1), axis=0)
-    pairs = pairs[outermost(points, pairs)]
-    return pairs[diverse_subset(pair_features(points, pairs), config.pairs, rng)]
+    all_round = reachable_all_round(points, pairs)
+    chosen = pairs[all_round]
+    chosen = chosen[diverse_subset(pair_features(points, chosen), config.pairs, rng)]
+    if config.partial_pairs <= 0 or all_round.all():
+        return chosen
+    partial = pairs[~all_round]
+    partial = partial[outermost(points, partial, reach_ahead=tip_reach(max(config.depths)))]
+    if len(partial) == 0:
+        return chosen
+    partial = partial[diverse_subset(pair_features(points, partial), config.partial_pairs,
+                                     rng)]
+    return np.vstack([chosen, partial])
 
 
-def outermost(points: np.ndarray, pairs: np.ndarray, pad_radius: float = 0.008,
-              finger_thickness: float = 0.025, margin: float = 0.002, chunk: int = 512
-              ) -> np.ndarray:
-    """(P,) mask of pairs that closing fingers really reach: no cloud point lies beyond a
-    contact, along the closing line, within a pad's reach of it (else the fingers stop
-    on that point first, e.g. pairs across a bore)."""
+def reachable_all_round(points: np.ndarray, pairs: np.ndarray, pad_radius: float = 0.008,
+                        finger_thickness: float = 0.025, margin: float = 0.002,
+                        chunk: int = 512) -> np.ndarray:
+    """(P,) mask of pairs whose fingers can close from any approach: no cloud point lies
+    beyond a contact, along the closing line, within a disc of a pad's size round it.
+    Stricter than :func:`outermost`: these pairs give grasps in most placements."""
     keep = np.ones(len(pairs), dtype=bool)
     for start in range(0, len(pairs), chunk):
         block = pairs[start:start + chunk]
@@ -114,6 +129,62 @@ def outermost(points: np.ndarray, pairs: np.ndarray, pad_radius: float = 0.008,
             (np.abs(along) < half[:, None] + finger_thickness) & (radial < pad_radius)
         keep[start:start + chunk] = ~beyond.any(axis=1)
     return keep
+
+
+def tip_reach(depth: float) -> float:
+    """How far the fingertips reach beyond a grasp's contacts along its approach when the
+    contacts lie ``depth`` in front of the TCP."""
+    from stableplace.grasping.hand import FINGER_LENGTH, FINGER_START, TCP_OFFSET
+    return FINGER_START + FINGER_LENGTH - TCP_OFFSET - depth
+
+
+def outermost(points: np.ndarray, pairs: np.ndarray, reach_ahead: float = 0.0022,
+              reach_behind: float = 0.008, half_width: float = 0.008,
+              finger_thickness: float = 0.025, margin: float = 0.002, approaches: int = 24,
+              chunk: int = 256) -> np.ndarray:
+    """(P,) mask of pairs that closing fingers really reach from some approach: for at
+    least one of ``approaches`` directions perpendicular to the closing line, no cloud
+    point lies beyond a contact, along that line (up to a finger's thickness), within
+    the pad's footprint: from ``reach_ahead`` beyond the contacts along the approach
+    (where the fingertips end; ahead of them the fingers touch nothing) to
+    ``reach_behind`` back towards the palm, and ``half_width`` to either side. Else the fingers stop on that point first (pairs
+    across a bore).
+
+    Why per approach: a pad is a short rectangle, not a disc round the closing line. The
+    walls of a boss standing on a plate have the plate a few millimetres below their
+    contacts, beyond them along the closing line; a disc of the pad's size dropped those
+    pairs although fingers coming from above end above the plate (the flanged block
+    bearing lying on its flange had no grasp from above at all).
+    """
+    keep = np.zeros(len(pairs), dtype=bool)
+    for start in range(0, len(pairs), chunk):
+        block = pairs[start:start + chunk]
+        a, b = points[block[:, 0]], points[block[:, 1]]
+        center, half = (a + b) / 2.0, np.linalg.norm(b - a, axis=1) / 2.0
+        axis = (b - a) / (2.0 * half[:, None])
+        rel = points[None] - center[:, None]                               # (B, N, 3)
+        along = np.einsum("pnk,pk->pn", rel, axis)
+        beyond = (np.abs(along) > half[:, None] + margin) & \
+            (np.abs(along) < half[:, None] + finger_thickness)
+        directions = _perpendicular_circle(axis, approaches)               # (B, A, 3)
+        sides = np.cross(axis[:, None, :], directions)
+        ahead = np.einsum("pnk,pak->pan", rel, directions)                 # (B, A, N)
+        across = np.einsum("pnk,pak->pan", rel, sides)
+        blocked = beyond[:, None, :] & (ahead <= reach_ahead) & (ahead >= -reach_behind) \
+            & (np.abs(across) <= half_width)
+        keep[start:start + chunk] = ~blocked.any(axis=2).all(axis=1)
+    return keep
+
+
+def _perpendicular_circle(axes: np.ndarray, count: int) -> np.ndarray:
+    """(B, count, 3) unit vectors evenly round each of the (B, 3) unit ``axes``: the
+    approach directions (hand → object) of grasps closing along each axis."""
+    helper = np.eye(3)[np.argmin(np.abs(axes), axis=1)]
+    e1 = np.cross(axes, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axes, e1)
+    angles = 2 * np.pi * np.arange(count) / count
+    return np.cos(angles)[None, :, None] * e1[:, None] + np.sin(angles)[None, :, None] * e2[:, None]
 
 
 def pair_features(points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
