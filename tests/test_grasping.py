@@ -230,3 +230,50 @@ def test_a_low_boss_on_a_plate_gets_pairs_across_it_only_from_the_partial_ones()
     only_all_round, with_partial = across_cube(GraspConfig(partial_pairs=0)), \
         across_cube(GraspConfig())
     assert with_partial >= only_all_round + 5
+
+
+def _patches_naive(poses, points, band, half_width):
+    from stableplace.grasping.hand import FINGER_LENGTH, FINGER_START, TCP_OFFSET
+    z_low, z_tip = FINGER_START - TCP_OFFSET, FINGER_START + FINGER_LENGTH - TCP_OFFSET
+    out = []
+    for pose in poses:
+        local = (points - pose[:3, 3]) @ pose[:3, :3]
+        widths = []
+        for side in (1.0, -1.0):
+            under = [p for p in local if abs(p[0]) <= half_width and z_low <= p[2] <= z_tip
+                     and side * p[1] > 0]
+            if not under:
+                widths.append(0.0)
+                continue
+            top = max(side * p[1] for p in under)
+            patch = np.array([[p[0], p[2]] for p in under if side * p[1] >= top - band])
+            if len(patch) < 3:
+                widths.append(0.0)
+                continue
+            smallest = np.linalg.eigvalsh(np.cov(patch.T, bias=True))[0]
+            widths.append(float(np.sqrt(12 * max(smallest, 0.0))))
+        out.append(min(widths))
+    return np.array(out)
+
+
+def test_contact_patches_agree_with_a_grasp_by_grasp_loop(box_points):
+    from stableplace.grasping.candidates import contact_patches
+    grasps = sample_grasps(box_points, np.random.default_rng(6))[:12]
+    poses = np.array([g.pose for g in grasps])
+    fast = contact_patches(poses, box_points, chunk=7)
+    assert np.allclose(fast, _patches_naive(poses, box_points, 0.0015, 0.007), atol=1e-9)
+
+
+def test_a_pad_on_a_face_has_a_wide_patch_and_one_on_an_edge_a_narrow_one():
+    """Across a 30 mm cube from above: the pads lie on the faces, the patch is the
+    footprint's 14 mm. The cube turned 45° about the approach: each pad meets an edge."""
+    from stableplace.grasping.candidates import contact_patches, grasp_frames
+    from stableplace.geometry.rotations import rotation_about_z
+    cube = box_surface(20000, np.random.default_rng(7)) * 0.03 / BOX
+    down = np.array([[0.0, 0.0, -1.0]])
+    on_faces = grasp_frames(np.zeros(3), np.array([0.0, 1.0, 0.0]), down)
+    face = contact_patches(on_faces, cube)[0]
+    assert 0.012 <= face <= 0.0145
+    turned = cube @ rotation_about_z(np.pi / 4).T
+    on_edges = contact_patches(on_faces, turned)[0]
+    assert on_edges < 0.004

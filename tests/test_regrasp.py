@@ -232,6 +232,35 @@ def test_the_way_to_a_pick_does_not_graze_the_part():
         assert way is None or len(way) > 1
 
 
+def test_a_carry_keeps_the_part_in_the_hand_clear_of_the_table():
+    """A 12 cm bar held at its upper end, hanging straight down under the hand: at
+    HOME's height it clears the table; lowered by more than its length below the TCP it
+    hits it, and a carry whose straight segment dips it into the table is not taken."""
+    bar = box_cloud(np.array([0.02, 0.02, 0.12]))
+    grasp = np.eye(4)
+    grasp[:3, :3] = np.diag([1.0, -1.0, -1.0])      # approach straight down the bar
+    grasp[:3, 3] = [0.0, 0.0, 0.05]                 # TCP 1 cm below the bar's top
+    with Scene() as planning:
+        planning.set_obstacle(bar)
+        planning.set_arm(HOME)
+        rotation, tcp = planning.tcp_pose()
+        assert tcp[2] > 0.2
+        assert not planning.held_part_hits_table(grasp, 0.01)
+        down = np.diag([1.0, -1.0, -1.0])
+        rng = np.random.default_rng(0)
+        high = planning.solve_ik(down, np.array([0.0, 0.0, 0.2]), rng, seeds=(HOME,))
+        assert high is not None
+        low = planning.solve_ik(down, np.array([0.0, 0.0, 0.08]), rng, seeds=(high,))
+        assert low is not None
+        planning.set_arm(high)
+        assert not planning.held_part_hits_table(grasp, 0.01)
+        planning.set_arm(low)
+        assert planning.held_part_hits_table(grasp, 0.0)
+        assert planning.path_collision(high, low) is None            # the arm alone
+        assert planning.path_collision(high, low, held=grasp) is not None
+        assert transit_waypoints(planning, high, low, held=grasp) != [low]
+
+
 def clearance_at(planning, q, bodies):
     planning.set_arm(q)
     return planning.clearance(bodies, 0.05)

@@ -54,6 +54,9 @@ class Grasp:
     pose: np.ndarray       # (4, 4) object frame
     width: float           # metres between the contacts
     contacts: np.ndarray   # (2, 3) object frame
+    #: m, the narrower finger's contact patch (:func:`contact_patches`): near 0 where a
+    #: pad would touch the part at a point or along an edge only
+    patch: float = 0.0
 
     @property
     def opening(self) -> float:
@@ -71,7 +74,8 @@ class Grasp:
 
     def to_dict(self) -> dict:
         return {"index": self.index, "pose": np.round(self.pose, 8).tolist(),
-                "width": round(self.width, 6), "contacts": np.round(self.contacts, 8).tolist()}
+                "width": round(self.width, 6), "contacts": np.round(self.contacts, 8).tolist(),
+                "patch": round(self.patch, 6)}
 
 
 def antipodal_pairs(points: np.ndarray, normals: np.ndarray, rng: np.random.Generator,
@@ -260,6 +264,51 @@ def approach_directions(closing: np.ndarray, count: int, offset: float,
     return np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2
 
 
+def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0.0015,
+                    half_width: float = 0.007, chunk: int = 128) -> np.ndarray:
+    """(G,) width of the contact patch of the narrower finger of each grasp (object-frame
+    TCP poses), from the cloud ``points``.
+
+    Closing, a pad stops at the outermost points in its footprint (TCP frame: the finger's
+    length along z, ``half_width`` to either side in x); the patch is those within
+    ``band`` of it. Its width is √12 times the standard deviation of the patch across
+    its narrower principal direction in the pad's plane (the side of a uniform strip):
+    ~0 for a point or an edge contact, about which the part pivots however hard it is
+    squeezed (random object ``030`` fell out of a 120 N grasp held at two points when
+    the hand turned), the face's width for a flat contact.
+    """
+    from stableplace.grasping.hand import FINGER_LENGTH, FINGER_START, TCP_OFFSET
+    z_low, z_tip = FINGER_START - TCP_OFFSET, FINGER_START + FINGER_LENGTH - TCP_OFFSET
+    widths = np.zeros(len(grasp_poses))
+    for start in range(0, len(grasp_poses), chunk):
+        poses = grasp_poses[start:start + chunk]
+        local = np.einsum("gji,gnj->gni", poses[:, :3, :3],
+                          points[None] - poses[:, None, :3, 3])             # (B, N, 3)
+        x, y, z = local[..., 0], local[..., 1], local[..., 2]
+        footprint = (np.abs(x) <= half_width) & (z >= z_low) & (z <= z_tip)
+        narrowest = np.full(len(poses), np.inf)
+        for side in (1.0, -1.0):
+            outward = np.where(footprint & (side * y > 0), side * y, -np.inf)
+            patch = outward >= outward.max(axis=1, keepdims=True) - band
+            patch &= np.isfinite(outward)
+            narrowest = np.minimum(narrowest, _strip_width(x, z, patch))
+        widths[start:start + chunk] = narrowest
+    return widths
+
+
+def _strip_width(x: np.ndarray, z: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(B,) √12 × the smaller principal standard deviation of the (x, z) points in each
+    row's ``mask`` (0 for fewer than three points)."""
+    count = mask.sum(axis=1)
+    n = np.maximum(count, 1)
+    mx, mz = (x * mask).sum(axis=1) / n, (z * mask).sum(axis=1) / n
+    dx, dz = (x - mx[:, None]) * mask, (z - mz[:, None]) * mask
+    sxx, szz, sxz = (dx * dx).sum(axis=1) / n, (dz * dz).sum(axis=1) / n, \
+        (dx * dz).sum(axis=1) / n
+    smallest = 0.5 * (sxx + szz) - np.sqrt(0.25 * (sxx - szz) ** 2 + sxz ** 2)
+    return np.where(count >= 3, np.sqrt(12.0 * np.maximum(smallest, 0.0)), 0.0)
+
+
 def sample_grasps(points: np.ndarray, rng: np.random.Generator,
                   config: GraspConfig | None = None, downs: np.ndarray | None = None
                   ) -> list[Grasp]:
@@ -275,6 +324,7 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
     from stableplace.grasping.hand import hand_clear_of_cloud, pregrasp_opening
     config = config or GraspConfig()
     points = np.asarray(points, dtype=float)
+    dense = points
     if len(points) > config.cloud_points:
         points = points[rng.choice(len(points), config.cloud_points, replace=False)]
     normals = estimate_normals(points, k=config.normal_neighbours)
@@ -302,5 +352,8 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
                               replace=False)]
     keep = hand_clear_of_cloud(poses, probe, pregrasp_opening(widths)) & \
         hand_clear_of_cloud(poses, probe, widths + 0.004)
-    return [Grasp(n, poses[k], float(widths[k]), contact_list[k])
-            for n, k in enumerate(np.flatnonzero(keep))]
+    kept = np.flatnonzero(keep)
+    # The patches from the whole cloud: the subsample leaves a 1 cm face a few points.
+    patches = contact_patches(poses[kept], dense)
+    return [Grasp(n, poses[k], float(widths[k]), contact_list[k], float(patch))
+            for n, (k, patch) in enumerate(zip(kept, patches))]

@@ -122,19 +122,27 @@ class StepOutcome:
 #: (pybullet_data's random object 005, knocked over on the way to its pick).
 TRANSIT_PART_MARGIN = 0.01
 TRANSIT_STEP = 0.02
+#: m kept between the part in the hand and the table along a carry.
+HELD_TABLE_MARGIN = 0.01
 
 
-def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = ()
-                      ) -> list[np.ndarray] | None:
+def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (),
+                      held: np.ndarray | None = None) -> list[np.ndarray] | None:
     """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
 
     Straight when the joint segment is clear of the table and ``bodies`` (checked in the
     ``planning`` scene, ``TRANSIT_PART_MARGIN`` from ``bodies``); else through HOME. With
-    ``bodies``, the first clear one of: through HOME; HOME turned to the target's base
-    angle; the target with its shoulder raised to HOME's (the last segment then only
-    lowers the arm onto the target); None when none is. A straight segment between
-    far-apart configurations sweeps low: on a 58 mm collar test part the way from HOME to
-    an elbow-flipped lift pose knocked the part 0.5 m away.
+    ``bodies`` or ``held``, the first clear one of: through HOME; HOME turned to the
+    target's base angle; the target with its shoulder raised to HOME's (the last segment
+    then only lowers the arm onto the target); None when none is. A straight segment
+    between far-apart configurations sweeps low: on a 58 mm collar test part the way from
+    HOME to an elbow-flipped lift pose knocked the part 0.5 m away.
+
+    ``held`` (the grasp, 4×4 TCP pose in the object frame, while carrying): the part
+    hanging in the hand (the planning obstacle at that grasp) must keep
+    ``HELD_TABLE_MARGIN`` from the table too. Random object ``035``, 12 cm long and held
+    near one end, was dragged over the table by a straight carry and wrenched out of the
+    hand.
     """
     def clearance(q) -> float:
         planning.set_arm(q)
@@ -147,12 +155,13 @@ def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (
         margin = max(0.0, min(TRANSIT_PART_MARGIN, clearance(a), clearance(b)) - 1e-4) \
             if bodies else 0.0
         return planning.path_collision(a, b, bodies, step=TRANSIT_STEP, table_margin=0.002,
-                                       margin=margin) is None
+                                       margin=margin, held=held,
+                                       held_margin=HELD_TABLE_MARGIN) is None
 
     q_to = np.asarray(q_to, dtype=float)
     if clear(q_from, q_to):
         return [q_to]
-    if not bodies:
+    if not bodies and held is None:
         return [HOME, q_to]
     turned = HOME.copy()
     turned[0] = q_to[0]
@@ -308,19 +317,22 @@ class Executor:
         distance = float(np.linalg.norm(np.asarray(position) - start))
         return self.move(q, duration=max(0.1, distance / speed), stop=stop)
 
-    def _transit(self, q_from, q_to, avoid_part: bool = False) -> None:
+    def _transit(self, q_from, q_to, avoid_part: bool = False, carry: bool = False) -> None:
         """A joint segment, raised through HOME if the straight one would hit the table
         (checked kinematically in the planning scene).
 
         ``avoid_part`` (the way to a pick, the hand empty): the part lying on the table
-        counts as an obstacle too (the cloud's hull at the tracked pose), and the way goes
-        up and over it (:func:`transit_waypoints`).
+        counts as an obstacle too (the cloud's convex pieces at the tracked pose), and the
+        way goes up and over it (:func:`transit_waypoints`). ``carry``: the part hangs in
+        the hand as the tracker sees it there, and keeps clear of the table.
         """
         bodies: tuple[int, ...] = ()
         if avoid_part and self.planning.obstacle is not None:
             self.planning.set_obstacle_pose(*self.scene.world.pose(self.body))
             bodies = (self.planning.obstacle,)
-        way = transit_waypoints(self.planning, q_from, q_to, bodies)
+        held = np.linalg.inv(self.object_in_hand()) \
+            if carry and self.planning.obstacle is not None else None
+        way = transit_waypoints(self.planning, q_from, q_to, bodies, held)
         if way is None:
             # Just after a place the hand is still close above the part, and every way
             # from there sweeps a finger through it (a 58 mm ring lying on its side was
@@ -329,7 +341,7 @@ class Executor:
             rise = position + np.array([0.0, 0.0, self.config.clear_rise])
             if self._cartesian(rotation, rise, self.scene.arm(),
                                5 * self.config.cartesian_speed) is not None:
-                way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies)
+                way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies, held)
         for q in way if way is not None else [HOME, q_to]:
             self.move(q)
 
@@ -381,7 +393,7 @@ class Executor:
                 or self._slipped(held):
             return outcome(False, "object slipped during the lift")
         held = self.object_in_hand()
-        self._transit(pick.q_lift, place.q_lift)
+        self._transit(pick.q_lift, place.q_lift, carry=True)
         note("carried")
         if self._slipped(held):
             return outcome(False, "object slipped during transit")

@@ -3,7 +3,7 @@
 Nodes are object poses on the table (object frame → world): the initial placement as
 observed, and each placement type at sampled yaws and table positions. Two nodes are joined
 when at least one grasp is feasible in both (:mod:`stableplace.grasping.shared`); the edge
-keeps those grasps, best first. A plan is a shortest path (fewest pick-and-place steps) from
+keeps those grasps, best first (pads on faces, then steep). A plan is a shortest path (fewest pick-and-place steps) from
 the initial node to any node of the goal type.
 """
 
@@ -19,7 +19,7 @@ from stableplace.geometry.rotations import rotation_about_z
 from stableplace.grasping.candidates import Grasp
 from stableplace.grasping.feasibility import (FeasibilityConfig, GraspSolution,
                                               feasible_grasps)
-from stableplace.grasping.shared import shared_grasps
+from stableplace.grasping.shared import MIN_PATCH, shared_grasps
 from stableplace.regrasp.placements import PlacementType
 from stableplace.regrasp.scene import Scene
 
@@ -78,6 +78,7 @@ class ManipulationGraph:
                  feasibility: FeasibilityConfig | None = None):
         self.scene = scene
         self.grasps = grasps
+        self.patches = {g.index: g.patch for g in grasps}
         self.feasibility = feasibility or FeasibilityConfig()
         self.nodes: dict[int, Node] = {}
         self.graph = nx.Graph()
@@ -110,7 +111,7 @@ class ManipulationGraph:
         for other in self.nodes.values():
             if other.id == node.id:
                 continue
-            common = shared_grasps(node.feasible, other.feasible)
+            common = shared_grasps(node.feasible, other.feasible, self.patches)
             if common:
                 self.graph.add_edge(node.id, other.id, grasps=common)
 
@@ -130,12 +131,13 @@ class ManipulationGraph:
         """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
         saying why there is none.
 
-        Among the paths with the fewest steps, the one through the best placements:
-        each edge costs 1 + 0.05·((1 − q_a) + (1 − q_b)) with q the placement quality of
-        its nodes' types (``quality``, in [0, 1]; :func:`placement_quality`). The penalty
-        of a whole path stays below one step for paths of up to 9 steps, so fewer steps
-        always win. Nodes of ``avoid_types`` (but the start and the goal type's) are left
-        out."""
+        Among the paths with the fewest steps, the one through the best placements and
+        grasps: each edge costs 1 + 0.05·((1 − q_a) + (1 − q_b)) with q the placement
+        quality of its nodes' types (``quality``, in [0, 1]; :func:`placement_quality`),
+        + 0.05 when its best grasp holds the part at a point or an edge (contact patch
+        under :data:`~stableplace.grasping.shared.MIN_PATCH`). The penalty of a whole
+        path stays below one step for paths of up to 6 steps, so fewer steps always win.
+        Nodes of ``avoid_types`` (but the start and the goal type's) are left out."""
         avoid = set(avoid_types) - {goal_type}
         graph = self.graph.subgraph(n for n, data in self.graph.nodes(data=True)
                                     if n == start or data["type"] not in avoid)
@@ -158,9 +160,10 @@ class ManipulationGraph:
             return nx.shortest_path(graph, start, best)
         types = nx.get_node_attributes(graph, "type")
 
-        def cost(a, b, _data):
+        def cost(a, b, data):
+            pivots = self.patches.get(data["grasps"][0], MIN_PATCH) < MIN_PATCH
             return 1.0 + 0.05 * ((1.0 - quality.get(types[a], 1.0))
-                                 + (1.0 - quality.get(types[b], 1.0)))
+                                 + (1.0 - quality.get(types[b], 1.0)) + pivots)
         distances, paths = nx.single_source_dijkstra(graph, start, weight=cost)
         best = min(reachable, key=lambda g: (distances[g], g))
         return paths[best]

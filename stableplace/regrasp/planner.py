@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import networkx as nx
 import numpy as np
 
+from stableplace.geometry.convex_pieces import convex_pieces
 from stableplace.geometry.rotations import gravity_direction
 from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
 from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
@@ -83,6 +84,13 @@ class PlannerConfig:
     # many of them (its own roll first) get nodes (:meth:`RegraspPlanner._roll_variants`).
     rolls: int = 12
     kept_rolls: int = 3
+    #: m: > 0 checks the arm against convex pieces of the cloud, each of whose hull lies
+    #: this close to it (:func:`convex_pieces`, e.g. 0.008); 0 against the one hull of
+    #: the cloud, which fills concavities where the fingers of real grasps go (the 30 mm
+    #: cube clumps of pybullet_data's random objects). 0 by default while the simulator
+    #: collides a part as its convex hull too (``World.add_object``): planned into a
+    #: concavity, the fingers would meet the hull's faces there (docs/regrasp.md).
+    obstacle_tolerance: float = 0.0
     grasp: GraspConfig = field(default_factory=GraspConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
@@ -148,7 +156,9 @@ class RegraspPlanner:
         self.points = np.asarray(points, dtype=float)
         self.centre = self.points.mean(axis=0)
         self.scene = Scene()
-        self.scene.set_obstacle(points)
+        self.scene.set_obstacle(
+            convex_pieces(self.points, self.config.obstacle_tolerance)
+            if self.config.obstacle_tolerance > 0 else self.points)
         # Targeted approaches for every type and for the observed initial placement
         # (``extra_downs``, object-frame gravity directions), whose grasps start the plan.
         downs = np.array([t.down for t in types])

@@ -167,14 +167,27 @@ class Scene:
         return None
 
     # -- collisions --------------------------------------------------------------------
-    def set_obstacle(self, vertices: np.ndarray) -> None:
-        """Model the object for planning: the convex hull of ``vertices`` (object frame)
-        as a static body whose base frame is the object frame."""
+    def set_obstacle(self, vertices) -> None:
+        """Model the object for planning as a static body whose base frame is the object
+        frame: the convex hull of ``vertices`` ((N, 3), object frame), or the union of
+        the hulls of a list of such arrays (:func:`~stableplace.geometry.convex_pieces.
+        convex_pieces`), one link each."""
         if self.obstacle is not None:
             self.client.removeBody(self.obstacle)
-        shape = self.client.createCollisionShape(pybullet.GEOM_MESH,
-                                                 vertices=np.asarray(vertices).tolist())
-        self.obstacle = self.client.createMultiBody(0.0, shape, basePosition=[0, 0, -1.0])
+        pieces = [vertices] if isinstance(vertices, np.ndarray) else list(vertices)
+        shapes = [self.client.createCollisionShape(pybullet.GEOM_MESH,
+                                                   vertices=np.asarray(p).tolist())
+                  for p in pieces]
+        links = len(shapes) - 1
+        zero, identity = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]
+        self.obstacle = self.client.createMultiBody(
+            0.0, shapes[0], basePosition=[0, 0, -1.0], linkMasses=[0.0] * links,
+            linkCollisionShapeIndices=shapes[1:], linkVisualShapeIndices=[-1] * links,
+            linkPositions=[zero] * links, linkOrientations=[identity] * links,
+            linkInertialFramePositions=[zero] * links,
+            linkInertialFrameOrientations=[identity] * links,
+            linkParentIndices=[0] * links, linkJointTypes=[pybullet.JOINT_FIXED] * links,
+            linkJointAxis=[[0.0, 0.0, 1.0]] * links)
 
     def set_obstacle_pose(self, rotation: np.ndarray, position: np.ndarray) -> None:
         self.client.resetBasePositionAndOrientation(
@@ -212,18 +225,34 @@ class Scene:
 
     def path_collision(self, q_from, q_to, bodies: tuple[int, ...] = (),
                        step: float = 0.05, table_margin: float = 0.0,
-                       margin: float = 0.0) -> str | None:
+                       margin: float = 0.0, held: np.ndarray | None = None,
+                       held_margin: float = 0.0) -> str | None:
         """First collision along the straight joint-space segment, checked every ``step``
         radians of the largest joint motion (``margin`` to ``bodies``, ``table_margin`` to
-        the table)."""
+        the table).
+
+        ``held`` (a grasp: the 4×4 TCP pose in the object frame): the obstacle hangs in
+        the hand at that grasp, and is checked against the table too (``held_margin``).
+        """
         q_from, q_to = np.asarray(q_from), np.asarray(q_to)
         count = max(2, int(np.ceil(np.max(np.abs(q_to - q_from)) / step)) + 1)
         for alpha in np.linspace(0.0, 1.0, count):
             self.set_arm(q_from + alpha * (q_to - q_from))
             hit = self.collision(bodies, margin=margin, table_margin=table_margin)
+            if hit is None and held is not None and self.held_part_hits_table(held,
+                                                                              held_margin):
+                hit = "the part in the hand hits the table"
             if hit is not None:
                 return hit
         return None
+
+    def held_part_hits_table(self, grasp: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether the obstacle, held at ``grasp`` (4×4 TCP pose in the object frame) by the
+        hand in its current joint state, is nearer the table than ``margin``."""
+        tcp_rotation, tcp = self.tcp_pose()
+        pose = pose_matrix(tcp_rotation, tcp) @ np.linalg.inv(grasp)
+        self.set_obstacle_pose(pose[:3, :3], pose[:3, 3])
+        return bool(self.client.getClosestPoints(self.obstacle, self.world.plane, margin))
 
 
 def tcp_pose_for(object_rotation: np.ndarray, object_position: np.ndarray,

@@ -93,8 +93,8 @@ def table_contact_points(points: np.ndarray, down: np.ndarray, band: float = SUP
     cloud's median nearest-neighbour distance), but only under the part: a grid point is
     kept when some cloud point lies above it within two spacings (seen from above), so the
     bore of a ring standing on its end stays open. The points lie inside the cloud's
-    convex hull, so they change neither the planning obstacle nor the centre-of-mass
-    estimate.
+    convex hull, so they do not change the centre-of-mass estimate; they close the
+    planning obstacle's convex pieces from below.
 
     Args:
         points: (N, 3) object-frame cloud.
