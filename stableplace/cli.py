@@ -408,6 +408,10 @@ def train_command(
 
 
 # -- regrasp ------------------------------------------------------------------------------
+PIECES_HELP = ("Concave parts as convex pieces in the simulator and in planning, not one "
+               "convex hull (fingers may then go into a concavity).")
+
+
 @app.command("regrasp")
 def regrasp_command(
         source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF, or a catalog "
@@ -421,11 +425,13 @@ def regrasp_command(
         seed: int = typer.Option(0, help="Seed of observation, prediction and planning."),
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
+        convex_pieces: bool = typer.Option(False, help=PIECES_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
     data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
-                          noises=noises, seed=seed, scale=scale, out=out, report=report)
+                          noises=noises, seed=seed, scale=scale, out=out, report=report,
+                          convex_pieces=convex_pieces)
     if as_json:
         _print_json(data)
     else:
@@ -451,12 +457,13 @@ def evaluate_regrasp_command(
         workers: int = _workers_option(),
         executor: str = _executor_option(),
         address: Optional[str] = _address_option(),
+        convex_pieces: bool = typer.Option(False, help=PIECES_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Flip experiments: constrained tasks, predicted placements, executed in simulation."""
     from stableplace.regrasp.run import evaluate_regrasp
     data = evaluate_regrasp(objects, per_category=per_category, tasks=tasks, noises=noises,
                             seed=seed, out=out, executor=Executor(executor, workers, address),
-                            scale=scale, placements=placements)
+                            scale=scale, placements=placements, convex_pieces=convex_pieces)
     if as_json:
         _print_json(data)
     else:

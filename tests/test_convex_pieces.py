@@ -97,3 +97,57 @@ def test_the_planning_obstacle_collides_where_its_pieces_are(scene):
         assert hits([0.04, 0.04, 0.0])
     finally:
         client.removeBody(probe)
+
+
+def _l_solid():
+    """A watertight L of two 90 × 30 × 30 mm bars (manifold union)."""
+    import manifold3d
+    import trimesh
+    bars = [trimesh.creation.box([0.09, 0.03, 0.03]), trimesh.creation.box([0.03, 0.09, 0.03])]
+    bars[0].apply_translation([0.03, 0.0, 0.0])
+    bars[1].apply_translation([0.0, 0.03, 0.0])
+    solids = [manifold3d.Manifold(mesh=manifold3d.Mesh(
+        vert_properties=np.asarray(b.vertices, np.float32),
+        tri_verts=np.asarray(b.faces, np.uint32))) for b in bars]
+    union = (solids[0] + solids[1]).to_mesh()
+    return trimesh.Trimesh(np.asarray(union.vert_properties)[:, :3],
+                           np.asarray(union.tri_verts), process=True)
+
+
+def test_mesh_pieces_of_an_l_are_two_bars():
+    from stableplace.geometry.convex_pieces import mesh_pieces
+    mesh = _l_solid()
+    pieces = mesh_pieces(mesh)
+    assert len(pieces) == 2
+    # Cut near the bars' joint (the candidate planes are fractions of the extent): the
+    # pieces' hulls fit the L within 2 %; its one hull is a third larger.
+    volumes = [ConvexHull(p).volume for p in pieces]
+    assert mesh.volume <= sum(volumes) < 1.02 * mesh.volume
+    assert mesh.convex_hull.volume > 1.3 * mesh.volume
+    assert not inside_any(pieces, np.array([[0.035, 0.035, 0.0]])).any()
+
+
+def test_a_part_simulated_as_pieces_leaves_its_inside_corner_free():
+    """The same L in the simulator: a probe in its inside corner touches the hull model,
+    not the pieces; dropped flat, both come to rest at the same height."""
+    from stableplace.objects.rigid import RigidObject
+    from stableplace.sim.rest import RestConfig, settle
+    from stableplace.sim.world import World
+    obj = RigidObject(name="l", category="custom", mesh=_l_solid())
+    rest = {}
+    with World() as world:
+        client = world.client
+        probe = client.createMultiBody(0.0, client.createCollisionShape(
+            pybullet.GEOM_SPHERE, radius=0.004), basePosition=[0.035, 0.035, 0.5])
+        for collision, touches in (("hull", True), ("pieces", False)):
+            body = world.add_object(obj, collision=collision)
+            world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.5]))
+            assert bool(client.getClosestPoints(probe, body.uid, 0.0)) is touches
+            world.set_pose(body, np.eye(3), np.array([0.0, 0.0, 0.03]))
+            settle(world, body, RestConfig(max_time=2.0))
+            rest[collision] = world.pose(body)[1][2]
+            world.remove(body)
+        client.removeBody(probe)
+        with pytest.raises(ValueError, match="unknown collision shape"):
+            world.add_object(obj, collision="mesh")
+    assert abs(rest["hull"] - 0.015) < 0.001 and abs(rest["pieces"] - 0.015) < 0.001

@@ -87,3 +87,46 @@ def convex_pieces(points: np.ndarray, tolerance: float = 0.008, max_depth: int =
         halves, plane = cut
         todo += [(half, cuts + (plane,)) for half in halves]
     return pieces
+
+
+def mesh_pieces(mesh, min_fill: float = 0.9, max_depth: int = 4,
+                fractions=(0.25, 0.375, 0.5, 0.625, 0.75)) -> list[np.ndarray]:
+    """Vertices of convex-enough pieces of a watertight mesh (each (N_i, 3)): the mesh
+    cut exactly by planes (manifold3d) until each piece fills at least ``min_fill`` of
+    its convex hull, or ``max_depth`` cuts. Each cut is the one, across a principal axis
+    or a frame axis of the piece at one of the ``fractions`` of its extent, whose two
+    halves' hulls have the least total volume. The pieces' hulls are a collision model
+    of a concave part that a simulator of convex shapes can use (the one hull fills the
+    part's concavities)."""
+    import manifold3d
+    root = manifold3d.Manifold(mesh=manifold3d.Mesh(
+        vert_properties=np.asarray(mesh.vertices, dtype=np.float32),
+        tri_verts=np.asarray(mesh.faces, dtype=np.uint32)))
+    pieces: list[np.ndarray] = []
+    todo = [(root, 0)]
+    while todo:
+        piece, depth = todo.pop()
+        vertices = np.asarray(piece.to_mesh().vert_properties, dtype=float)[:, :3]
+        hull_volume = _hull_volume(vertices)
+        if depth >= max_depth or hull_volume <= 0 or piece.volume() >= min_fill * hull_volume:
+            pieces.append(vertices)
+            continue
+        axes = np.vstack([np.linalg.svd(vertices - vertices.mean(axis=0),
+                                        full_matrices=False)[2], np.eye(3)])
+        best, best_volume = None, np.inf
+        for axis in axes:
+            offset = vertices @ axis
+            for fraction in fractions:
+                plane = offset.min() + fraction * (offset.max() - offset.min())
+                halves = piece.split_by_plane(tuple(map(float, axis)), float(plane))
+                if any(h.is_empty() or h.volume() <= 0 for h in halves):
+                    continue
+                volume = sum(_hull_volume(np.asarray(h.to_mesh().vert_properties)[:, :3])
+                             for h in halves)
+                if volume < best_volume:
+                    best, best_volume = halves, volume
+        if best is None:
+            pieces.append(vertices)
+            continue
+        todo += [(half, depth + 1) for half in best]
+    return pieces

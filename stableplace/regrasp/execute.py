@@ -322,7 +322,7 @@ class Executor:
         (checked kinematically in the planning scene).
 
         ``avoid_part`` (the way to a pick, the hand empty): the part lying on the table
-        counts as an obstacle too (the cloud's convex pieces at the tracked pose), and the
+        counts as an obstacle too (the planning obstacle at the tracked pose), and the
         way goes up and over it (:func:`transit_waypoints`). ``carry``: the part hangs in
         the hand as the tracker sees it there, and keeps clear of the table.
         """

@@ -34,6 +34,9 @@ from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import Support, com_estimate, support_of
 
 INIT_GROUP = "initial"
+#: m: how close the hull of each of the cloud's convex pieces lies to it, when the
+#: planning obstacle is made of pieces (``RegraspConfig.convex_pieces``).
+PIECE_TOLERANCE = 0.008
 
 
 def placement_quality(placement_type: PlacementType, support: Support,

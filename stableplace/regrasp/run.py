@@ -24,7 +24,7 @@ def load_source(source, scale: float = 1.0):
 
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
-                   report: Path | None = None) -> dict:
+                   report: Path | None = None, convex_pieces: bool = False) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
@@ -40,7 +40,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                             seed=seed)
     data = run_regrasp(obj, points, types, rotation, position, goal,
                        np.random.default_rng(seed), execute=execute, gui=gui,
-                       config=RegraspConfig(noises=noises))
+                       config=RegraspConfig(noises=noises, convex_pieces=convex_pieces))
     data["input"] = str(source)
     data["placements"] = placements
     if data.get("plan") is None:
@@ -92,7 +92,7 @@ def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
                      out: Path | None = None, executor=None, scale: float = 1.0,
-                     placements: str = "predicted") -> dict:
+                     placements: str = "predicted", convex_pieces: bool = False) -> dict:
     """The flip experiment on every object, one worker task per object.
 
     ``placements="oracle"`` plans with the true mesh's placement types instead of the
@@ -114,9 +114,12 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     check_placement_source(placements)
     executor = executor or Executor()
     config = ExperimentConfig(tasks=tasks, source=placements,
-                              regrasp=RegraspConfig(noises=noises))
+                              regrasp=RegraspConfig(noises=noises,
+                                                    convex_pieces=convex_pieces))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
                 "noises": noises, "seed": seed, "scale": scale, "placements": placements}
+    if convex_pieces:             # only then: earlier results files still resume
+        settings["convex_pieces"] = True
     parts = experiment_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}
     if out is not None and Path(out).is_file():

@@ -9,7 +9,7 @@ from the plan (a few mm, a few degrees of yaw) therefore does not break the next
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -19,7 +19,7 @@ from stableplace.regrasp.execute import ExecutionConfig, Executor
 from stableplace.regrasp.graph import PlanningError
 from stableplace.regrasp.placements import (PlacementType, flip_type, oracle_types,
                                             predicted_types, snap_to_faces)
-from stableplace.regrasp.planner import PlannerConfig, RegraspPlanner
+from stableplace.regrasp.planner import PIECE_TOLERANCE, PlannerConfig, RegraspPlanner
 from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import table_contact_points
 from stableplace.sim.rest import RestConfig, settle
@@ -74,6 +74,12 @@ class RegraspConfig:
     #: Complete the cloud with the unseen face it rests on (support.table_contact_points)
     #: before grasps are sampled.
     table_contact: bool = True
+    #: Concave parts as convex pieces, in the simulator (the mesh's pieces,
+    #: ``World.add_object(collision="pieces")``) and in planning (the cloud's,
+    #: ``PlannerConfig.obstacle_tolerance``), instead of one convex hull in both: fingers
+    #: can then go into a concavity, and meet the part there. Off by default until the
+    #: flip experiments have been rerun with it (docs/regrasp.md).
+    convex_pieces: bool = False
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
@@ -203,7 +209,10 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
     points = np.vstack([points, bottom])
     result["table_contact_points"] = len(bottom)
     try:
-        planner = RegraspPlanner(points, types, rng, config.planner,
+        planner_config = config.planner
+        if config.convex_pieces and planner_config.obstacle_tolerance <= 0:
+            planner_config = replace(planner_config, obstacle_tolerance=PIECE_TOLERANCE)
+        planner = RegraspPlanner(points, types, rng, planner_config,
                                  extra_downs=gravity_direction(rotation_in)[None])
     except PlanningError as error:          # e.g. no antipodal grasp fits the hand
         result.update(plan=None, one_step=None, success=False, reason=str(error))
@@ -252,7 +261,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         raise StableplaceError("--execute needs the object's mesh to simulate")
     executed = []
     with Scene(gui=gui) as scene:
-        body = scene.world.add_object(obj, visual=gui)
+        body = scene.world.add_object(obj, visual=gui,
+                                      collision="pieces" if config.convex_pieces else "hull")
         scene.world.set_pose(body, rotation, position)
         settle(scene.world, body, RestConfig(max_time=2.0))
         executor = Executor(scene, body, planner.scene, config.execution, points=planner.points)

@@ -122,7 +122,8 @@ class World:
             linearDamping=p.linear_damping, angularDamping=p.angular_damping,
             collisionMargin=p.collision_margin)
 
-    def add_object(self, obj: RigidObject, visual: bool = False) -> Body:
+    def add_object(self, obj: RigidObject, visual: bool = False,
+                   collision: str = "hull") -> Body:
         """Load ``obj`` with its convex hull as collision shape and its mesh's mass properties.
 
         The hull is exact for contact with a plane; centre of mass and inertia come from the
@@ -131,11 +132,19 @@ class World:
         Args:
             visual: also give it the real mesh as visual shape, which simulated cameras
                 need (they would otherwise see the hull).
+            collision: ``"hull"``, or ``"pieces"``: a compound of the hulls of convex pieces
+                of the mesh (:func:`~stableplace.geometry.convex_pieces.mesh_pieces`), for
+                contacts other than with a plane (fingers in a concavity of the part).
         """
+        if collision not in ("hull", "pieces"):
+            raise ValueError(f"unknown collision shape {collision!r}: 'hull' or 'pieces'")
         axes, moments = _principal_frame(obj)
         com_in_object = pose_matrix(axes, obj.com)
-        shape = self.client.createCollisionShape(
-            pybullet.GEOM_MESH, vertices=obj.hull.vertices.tolist())
+        if collision == "pieces":
+            shape = self._compound_of_pieces(obj)
+        else:
+            shape = self.client.createCollisionShape(
+                pybullet.GEOM_MESH, vertices=obj.hull.vertices.tolist())
         visual_shape = -1
         if visual:
             visual_shape = self.client.createVisualShape(
@@ -152,6 +161,28 @@ class World:
         self.client.changeDynamics(uid, -1, localInertiaDiagonal=moments.tolist())
         self._apply_surface(uid)
         return Body(uid, obj, com_in_object, np.linalg.inv(com_in_object))
+
+    def _compound_of_pieces(self, obj: RigidObject) -> int:
+        """A compound collision shape of the hulls of the mesh's convex pieces. PyBullet
+        takes several convex hulls as one shape only from a mesh file with one object
+        per hull, so they go through a temporary OBJ file."""
+        import tempfile
+
+        import trimesh
+
+        from stableplace.geometry.convex_pieces import mesh_pieces
+        with tempfile.TemporaryDirectory() as folder:
+            path = os.path.join(folder, "pieces.obj")
+            with open(path, "w") as out:
+                first = 1
+                for k, vertices in enumerate(mesh_pieces(obj.mesh)):
+                    hull = trimesh.convex.convex_hull(vertices)
+                    out.write(f"o piece{k}\n")
+                    out.writelines(f"v {x:.9f} {y:.9f} {z:.9f}\n" for x, y, z in hull.vertices)
+                    out.writelines(f"f {a + first} {b + first} {c + first}\n"
+                                   for a, b, c in hull.faces)
+                    first += len(hull.vertices)
+            return self.client.createCollisionShape(pybullet.GEOM_MESH, fileName=path)
 
     def remove(self, body: Body) -> None:
         self.client.removeBody(body.uid)
