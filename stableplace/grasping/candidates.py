@@ -122,12 +122,7 @@ def reachable_all_round(points: np.ndarray, pairs: np.ndarray, pad_radius: float
     Stricter than :func:`outermost`: these pairs give grasps in most placements."""
     keep = np.ones(len(pairs), dtype=bool)
     for start in range(0, len(pairs), chunk):
-        block = pairs[start:start + chunk]
-        a, b = points[block[:, 0]], points[block[:, 1]]
-        center, half = (a + b) / 2.0, np.linalg.norm(b - a, axis=1) / 2.0
-        axis = (b - a) / (2.0 * half[:, None])
-        rel = points[None] - center[:, None]
-        along = np.einsum("pnk,pk->pn", rel, axis)
+        half, axis, rel, along = _along_pairs(points, pairs[start:start + chunk])
         radial = np.linalg.norm(rel - along[..., None] * axis[:, None], axis=-1)
         beyond = (np.abs(along) > half[:, None] + margin) & \
             (np.abs(along) < half[:, None] + finger_thickness) & (radial < pad_radius)
@@ -162,12 +157,7 @@ def outermost(points: np.ndarray, pairs: np.ndarray, reach_ahead: float = 0.0022
     """
     keep = np.zeros(len(pairs), dtype=bool)
     for start in range(0, len(pairs), chunk):
-        block = pairs[start:start + chunk]
-        a, b = points[block[:, 0]], points[block[:, 1]]
-        center, half = (a + b) / 2.0, np.linalg.norm(b - a, axis=1) / 2.0
-        axis = (b - a) / (2.0 * half[:, None])
-        rel = points[None] - center[:, None]                               # (B, N, 3)
-        along = np.einsum("pnk,pk->pn", rel, axis)
+        half, axis, rel, along = _along_pairs(points, pairs[start:start + chunk])
         beyond = (np.abs(along) > half[:, None] + margin) & \
             (np.abs(along) < half[:, None] + finger_thickness)
         directions = _perpendicular_circle(axis, approaches)               # (B, A, 3)
@@ -178,6 +168,17 @@ def outermost(points: np.ndarray, pairs: np.ndarray, reach_ahead: float = 0.0022
             & (np.abs(across) <= half_width)
         keep[start:start + chunk] = ~blocked.any(axis=2).all(axis=1)
     return keep
+
+
+def _along_pairs(points: np.ndarray, block: np.ndarray):
+    """For (B, 2) index pairs: half their distance (B,), the unit closing axis (B, 3), every
+    point relative to each pair's centre (B, N, 3) and its coordinate along the axis
+    (B, N)."""
+    a, b = points[block[:, 0]], points[block[:, 1]]
+    half = np.linalg.norm(b - a, axis=1) / 2.0
+    axis = (b - a) / (2.0 * half[:, None])
+    rel = points[None] - ((a + b) / 2.0)[:, None]
+    return half, axis, rel, np.einsum("pnk,pk->pn", rel, axis)
 
 
 def _perpendicular_circle(axes: np.ndarray, count: int) -> np.ndarray:
