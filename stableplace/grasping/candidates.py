@@ -145,9 +145,10 @@ def outermost(points: np.ndarray, pairs: np.ndarray, reach_ahead: float = 0.0022
     least one of ``approaches`` directions perpendicular to the closing line, no cloud
     point lies beyond a contact, along that line (up to a finger's thickness), within
     the pad's footprint: from ``reach_ahead`` beyond the contacts along the approach
-    (where the fingertips end; ahead of them the fingers touch nothing) to
-    ``reach_behind`` back towards the palm, and ``half_width`` to either side. Else the fingers stop on that point first (pairs
-    across a bore).
+    (where the fingertips end, :func:`tip_reach`; ahead of them the fingers touch
+    nothing; the default is that of contacts 5 mm in front of the TCP) to
+    ``reach_behind`` back towards the palm, and ``half_width`` to either side. Else the
+    fingers stop on that point first (pairs across a bore).
 
     Why per approach: a pad is a short rectangle, not a disc round the closing line. The
     walls of a boss standing on a plate have the plate a few millimetres below their

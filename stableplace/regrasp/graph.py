@@ -3,8 +3,8 @@
 Nodes are object poses on the table (object frame → world): the initial placement as
 observed, and each placement type at sampled yaws and table positions. Two nodes are joined
 when at least one grasp is feasible in both (:mod:`stableplace.grasping.shared`); the edge
-keeps those grasps, best first (pads on faces, then steep). A plan is a shortest path (fewest pick-and-place steps) from
-the initial node to any node of the goal type.
+keeps those grasps, best first (pads on faces, then steep). A plan is a shortest path
+(fewest pick-and-place steps) from the initial node to any node of the goal type.
 """
 
 from __future__ import annotations
