@@ -228,7 +228,7 @@ def test_a_low_boss_on_a_plate_gets_pairs_across_it_only_from_the_partial_ones()
         return int(np.sum(horizontal & narrow & (first[:, 2] > 0.003)))
 
     only_all_round, with_partial = across_cube(GraspConfig(partial_pairs=0)), \
-        across_cube(GraspConfig())
+        across_cube(GraspConfig(partial_pairs=80))
     assert with_partial >= only_all_round + 5
 
 

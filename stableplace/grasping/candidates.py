@@ -36,7 +36,10 @@ class GraspConfig:
     pairs: int = 160               # antipodal pairs kept, spread out (diverse_subset)
     #: and at most this many of those that fingers reach only from some approaches
     #: (:func:`outermost`, e.g. the walls of a boss on a plate), spread out likewise.
-    partial_pairs: int = 80
+    #: 0 by default: with 80 (the fourteenth session's flip figures) the oracle T-nut
+    #: flip of the tests drew other nodes and its part came away with the hand on
+    #: release (docs/regrasp.md); 80 is what the random objects' 15 of 36 used.
+    partial_pairs: int = 0
     approaches: int = 12           # evenly spread approaches per pair and closing sign
     #: How far the contacts lie in front of the TCP, towards the fingertips: the Panda's
     #: pads span about −9 … +6 mm around it, and on flat parts lying on the table only
