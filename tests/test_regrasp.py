@@ -570,3 +570,17 @@ def test_the_release_check_tells_a_part_left_on_the_table_from_one_that_rose_wit
         executor.wait(0.5)
         executor.move(q_up)
         assert executor._left_on_table()
+
+
+def test_a_part_rests_on_the_table_only_when_no_finger_holds_it():
+    """``Executor.part_rests_on_table`` (the last check of a run, with the goal type): a
+    box the open hand stands round lies there by itself; closed on, it is held even while
+    it still touches the table; risen with the hand, it touches nothing but the fingers."""
+    with box_under_the_open_hand() as (scene, body, executor, q, q_up):
+        executor.wait(0.2)
+        assert executor.part_rests_on_table()
+        executor._fingers(0.0, executor.config.grip_force)
+        executor.wait(0.5)
+        assert not executor.part_rests_on_table()
+        executor.move(q_up)
+        assert not executor.part_rests_on_table()

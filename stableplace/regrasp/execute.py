@@ -512,6 +512,10 @@ class Executor:
             return "the part came away with the hand on release"
         return ""
 
+    def part_rests_on_table(self) -> bool:
+        """The part touches the table and no finger: it lies there by itself."""
+        return self._object_touches_table() and not self._held()
+
     def _left_on_table(self) -> bool:
         """After the hand has opened and risen: the part rests on the table. A part wedged
         between the open fingers rises with the hand (seen on a flanged block bearing stood

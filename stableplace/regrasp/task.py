@@ -307,11 +307,15 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 # grasps at the new pose and could miss the planned one).
                 steps = []
         rotation, position = scene.world.pose(body)
-        success = planner.in_type(rotation, goal)
+        # A failed step ends the run wherever the part is: in the hand, say, turned into
+        # the goal's orientation (that was once counted as a success).
+        resting = executor.part_rests_on_table()
+        success = not reason and resting and planner.in_type(rotation, goal)
         tipped = sum(bool(e["outcome"]["tipped"]) for e in executed)
         if not success and not reason:
             off = np.rad2deg(planner.types[goal].angle_to(gravity_direction(rotation)))
-            reason = f"object ended {off:.0f}° from the goal type after {len(executed)} steps"
+            reason = f"object ended {off:.0f}° from the goal type after {len(executed)} steps" \
+                if resting else "the object did not end resting on the table"
         if not success and tipped:
             reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
         knocked = sum(bool(e["outcome"]["retry"]) for e in executed)
