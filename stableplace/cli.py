@@ -408,8 +408,8 @@ def train_command(
 
 
 # -- regrasp ------------------------------------------------------------------------------
-PIECES_HELP = ("Concave parts as convex pieces in the simulator and in planning, not one "
-               "convex hull (fingers may then go into a concavity).")
+PIECES_HELP = ("Concave parts as convex pieces in the simulator and in planning (the "
+               "default; fingers may then go into a concavity), or as one convex hull.")
 
 
 @app.command("regrasp")
@@ -425,7 +425,7 @@ def regrasp_command(
         seed: int = typer.Option(0, help="Seed of observation, prediction and planning."),
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
-        convex_pieces: bool = typer.Option(False, help=PIECES_HELP),
+        convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
@@ -457,7 +457,7 @@ def evaluate_regrasp_command(
         workers: int = _workers_option(),
         executor: str = _executor_option(),
         address: Optional[str] = _address_option(),
-        convex_pieces: bool = typer.Option(False, help=PIECES_HELP),
+        convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Flip experiments: constrained tasks, predicted placements, executed in simulation."""
     from stableplace.regrasp.run import evaluate_regrasp

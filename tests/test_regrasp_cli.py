@@ -88,7 +88,7 @@ def test_evaluate_regrasp_argument_errors(args, message):
 def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tmp_path):
     out = tmp_path / "results.json"
     settings = {"objects": "t_nut:0,key:1", "per_category": 2, "tasks": 1, "noises": 64,
-                "seed": 0, "scale": 1.0, "placements": "predicted"}
+                "seed": 0, "scale": 1.0, "placements": "predicted", "convex_pieces": True}
     # A run killed after both objects: their records are kept as they are, not recomputed
     # (a recomputation would take minutes and replace the marker reasons).
     finished = [{"object": name, "category": name.split("-")[0], "task": 0, "success": True,
@@ -108,6 +108,9 @@ def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tm
     oracle = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64,
                  "--placements", "oracle", "-o", out)
     assert oracle.returncode == 2 and "other settings" in oracle.stderr
+    hull = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64, "--hull",
+               "-o", out)
+    assert hull.returncode == 2 and "other settings" in hull.stderr
 
 
 def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_path):
@@ -116,7 +119,7 @@ def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_
     out = tmp_path / "results.json"
     objects = f"{t_nut_mesh},key:1"
     settings = {"objects": objects, "per_category": 2, "tasks": 1, "noises": 64, "seed": 0,
-                "scale": 1.0, "placements": "predicted"}
+                "scale": 1.0, "placements": "predicted", "convex_pieces": True}
     finished = [{"object": name, "category": "x", "task": 0, "success": False, "steps": 0,
                  "time": 1.0, "reason": f"marker {name}", "unconstrained_draws": 0}
                 for name in ("t_nut", "key-test-0001")]

@@ -88,11 +88,12 @@ class PlannerConfig:
     rolls: int = 12
     kept_rolls: int = 3
     #: m: > 0 checks the arm against convex pieces of the cloud, each of whose hull lies
-    #: this close to it (:func:`convex_pieces`, e.g. 0.008); 0 against the one hull of
-    #: the cloud, which fills concavities where the fingers of real grasps go (the 30 mm
-    #: cube clumps of pybullet_data's random objects). 0 by default while the simulator
-    #: collides a part as its convex hull too (``World.add_object``): planned into a
-    #: concavity, the fingers would meet the hull's faces there (docs/regrasp.md).
+    #: this close to it (:func:`convex_pieces`); 0 against the one hull of the cloud,
+    #: which fills concavities where the fingers of real grasps go (the 30 mm cube clumps
+    #: of pybullet_data's random objects). A regrasp sets :data:`PIECE_TOLERANCE` here
+    #: when it simulates the part as pieces too (``RegraspConfig.convex_pieces``, the
+    #: default); planning into a concavity of a part simulated as its hull, the fingers
+    #: would meet the hull's faces there (docs/regrasp.md).
     obstacle_tolerance: float = 0.0
     grasp: GraspConfig = field(default_factory=GraspConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)

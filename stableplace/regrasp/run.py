@@ -24,7 +24,7 @@ def load_source(source, scale: float = 1.0):
 
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
-                   report: Path | None = None, convex_pieces: bool = False) -> dict:
+                   report: Path | None = None, convex_pieces: bool = True) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
@@ -92,7 +92,7 @@ def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
                      out: Path | None = None, executor=None, scale: float = 1.0,
-                     placements: str = "predicted", convex_pieces: bool = False) -> dict:
+                     placements: str = "predicted", convex_pieces: bool = True) -> dict:
     """The flip experiment on every object, one worker task per object.
 
     ``placements="oracle"`` plans with the true mesh's placement types instead of the
@@ -118,7 +118,9 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
                                                     convex_pieces=convex_pieces))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
                 "noises": noises, "seed": seed, "scale": scale, "placements": placements}
-    if convex_pieces:             # only then: earlier results files still resume
+    # Written only when on: results files from before the pieces (hull runs) resume
+    # with --hull.
+    if convex_pieces:
         settings["convex_pieces"] = True
     parts = experiment_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}

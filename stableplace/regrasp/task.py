@@ -77,9 +77,9 @@ class RegraspConfig:
     #: Concave parts as convex pieces, in the simulator (the mesh's pieces,
     #: ``World.add_object(collision="pieces")``) and in planning (the cloud's,
     #: ``PlannerConfig.obstacle_tolerance``), instead of one convex hull in both: fingers
-    #: can then go into a concavity, and meet the part there. Off by default until the
-    #: flip experiments have been rerun with it (docs/regrasp.md).
-    convex_pieces: bool = False
+    #: can then go into a concavity, and meet the part there. On since the fifteenth
+    #: session's flip experiments (random objects 23 of 36, was 15; docs/regrasp.md).
+    convex_pieces: bool = True
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
