@@ -498,19 +498,34 @@ class Executor:
             self._fingers(current + (grasp.opening - current) * k / steps, config.grip_force)
             self.wait(config.open_time / steps)
         note("opened")
-        # Back out along the approach, then rise clear of the part.
+        q_open = self.scene.arm()
+        self._retreat(step)
+        if not self._left_on_table():
+            # Caught on a finger although the hand opened (seen on a T-nut and a bush
+            # after a firm grip: Bullet's contacts dragged the part along with one
+            # finger). A wrist sensor feels the weight: put it back down where it was let
+            # go, open fully and back out again.
+            note("caught")
+            self.move(q_open)
+            self._fingers(MAX_OPENING, config.grip_force)
+            self.wait(config.open_time)
+            self._retreat(step)
+            if not self._left_on_table():
+                return "the part came away with the hand on release"
+        return ""
+
+    def _retreat(self, step: Step) -> None:
+        """Back out along the approach, then rise clear of the part."""
+        config = self.config
         tcp_rotation, tcp = self.scene.tcp_pose()
         back = tcp - config.retreat_distance * tcp_rotation[:, 2]
         if self._cartesian(tcp_rotation, back, self.scene.arm(), 2 * config.cartesian_speed) \
                 is None:
             self.move(step.place_solution.q_approach)
         tcp_rotation, tcp = self.scene.tcp_pose()
-        if self._cartesian(tcp_rotation, tcp + config.rise_height * up, self.scene.arm(),
-                           4 * config.cartesian_speed) is None:
+        if self._cartesian(tcp_rotation, tcp + config.rise_height * np.array([0.0, 0.0, 1.0]),
+                           self.scene.arm(), 4 * config.cartesian_speed) is None:
             self.move(step.place_solution.q_lift)
-        if not self._left_on_table():
-            return "the part came away with the hand on release"
-        return ""
 
     def part_rests_on_table(self) -> bool:
         """The part touches the table and no finger: it lies there by itself."""
