@@ -444,7 +444,6 @@ class Executor:
         grasp = step.grasp
         q = step.place_solution.q_grasp
         target = self._leaned(step.place.rotation, step.place.position)
-        up = np.array([0.0, 0.0, 1.0])
         q_above = q_below = None
         for attempt in range(1 + config.realign_passes):
             if config.track_in_hand:
