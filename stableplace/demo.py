@@ -60,7 +60,8 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
         rotation_in, position_in = initial_placement(obj, rng)
         cloud = observe_placement(obj, rotation_in, position_in, ObservationConfig(), rng)
         prediction = pipeline.predict(cloud)
-        types = types_from_prediction(prediction, cloud, rotation_in, position_in)
+        types = types_from_prediction(prediction, cloud, rotation_in, position_in,
+                                      score_threshold=pipeline.config.score_threshold)
         plan = (run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
                             rotation_in, position_in, "flip", np.random.default_rng(seed))
                 if len(types) > 1 else {"plan": None, "reason": "fewer than two types"})

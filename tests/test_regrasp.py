@@ -1,6 +1,7 @@
 """Manipulation graph, planning and execution of regrasps with the Panda (PyBullet)."""
 
 import contextlib
+from dataclasses import replace
 
 import numpy as np
 import pybullet
@@ -358,6 +359,20 @@ def test_a_type_with_symmetric_copies_is_near_each_and_never_the_flip_of_one():
     # From the rolled copy the farthest *type* is the side one: the copy is the same type.
     assert flip_type([lying, side], rolled).id == 1
     assert lying.to_dict()["symmetric"] == [np.round(gravity_direction(rolled), 6).tolist()]
+
+
+def test_a_bridge_type_is_never_the_flip_goal_unless_every_type_is_one():
+    """Lying upright (0) and on a side (1) are confident; upside down (2) is a bridge,
+    a face D doubts: the flip of the upright part is the side, 90° away, not the bridge
+    at 180°."""
+    upright = PlacementType(0, np.eye(3), 0.01, 0.99)
+    side = PlacementType(1, rotation_about_axis([0.0, 1.0, 0.0], np.pi / 2), 0.01, 0.95)
+    upside_down = PlacementType(2, rotation_about_axis([1.0, 0.0, 0.0], np.pi), 0.01, 0.7,
+                                bridge=True)
+    assert flip_type([upright, side, upside_down], np.eye(3)).id == 1
+    assert flip_type([upright, replace(upside_down, bridge=False), side], np.eye(3)).id == 2
+    assert flip_type([replace(upright, bridge=True), upside_down], np.eye(3)).id == 2
+    assert upside_down.to_dict()["bridge"] and not side.to_dict()["bridge"]
 
 
 

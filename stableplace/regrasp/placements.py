@@ -32,6 +32,9 @@ class PlacementType:
     score: float
     symmetric: tuple = ()     # object-frame gravity directions of its symmetric copies
     axis: np.ndarray | None = None   # object-frame axis of revolution of the part, if any
+    #: A placement D doubts (a rescued hull face): a plan may pass through it, it is never
+    #: a flip goal (:func:`flip_type`).
+    bridge: bool = False
 
     @property
     def down(self) -> np.ndarray:
@@ -53,7 +56,8 @@ class PlacementType:
                 "down": np.round(self.down, 6).tolist(),
                 "symmetric": [np.round(d, 6).tolist() for d in self.symmetric],
                 "axis": None if self.axis is None else np.round(self.axis, 6).tolist(),
-                "rotation": np.round(self.rotation, 8).tolist(), "height": round(self.height, 6)}
+                "rotation": np.round(self.rotation, 8).tolist(), "height": round(self.height, 6),
+                "bridge": self.bridge}
 
 
 def roll_variants(placement_type: PlacementType, points: np.ndarray, count: int,
@@ -304,6 +308,8 @@ def closest_type(types: list[PlacementType], rotation: np.ndarray) -> tuple[int,
 
 
 def flip_type(types: list[PlacementType], rotation: np.ndarray) -> PlacementType:
-    """The type whose gravity directions are farthest from that of ``rotation``."""
+    """The type whose gravity directions are farthest from that of ``rotation``, among
+    those that are not bridges (all of them when every one is)."""
     down = gravity_direction(rotation)
-    return max(types, key=lambda t: t.angle_to(down))
+    goals = [t for t in types if not t.bridge] or types
+    return max(goals, key=lambda t: t.angle_to(down))

@@ -34,6 +34,13 @@ REGRASP_DUPLICATE_DEG = 3.0
 #: intermediate placement ends a task; a user reading ``predict``'s list can weigh a
 #: doubtful one.
 REGRASP_RESCUE_THRESHOLD = 1.0
+#: With bridges, hull faces D scores above this (and below its threshold) that no
+#: confident placement covers are kept as *bridge* types: intermediate placements a plan
+#: may pass through, never a flip goal (a goal D doubts is the rescue's failure above).
+#: The flips of the random objects lack such intermediates: the true types link 015 and
+#: 022, the confident predicted ones do not (docs/regrasp.md).
+REGRASP_BRIDGE_THRESHOLD = 0.5
+REGRASP_BRIDGES = False
 
 
 #: Distinct orientations of G that reach R and D for regrasping (``predict``: 64, a CPU
@@ -46,12 +53,15 @@ REGRASP_SNAP_DEG = 8.0
 
 
 def regrasp_predict_config(noises: int, seed: int,
-                           max_orientations: int = REGRASP_MAX_ORIENTATIONS):
+                           max_orientations: int = REGRASP_MAX_ORIENTATIONS,
+                           bridges: bool = REGRASP_BRIDGES):
     """The pipeline's settings with the regrasp side's de-duplication, orientation budget
-    and no rescue; the demo and :func:`placement_types` share it."""
+    and no rescue (or, with ``bridges``, the rescue that finds the bridge types); the demo
+    and :func:`placement_types` share it."""
     from stableplace.predict import PredictConfig
     return PredictConfig(noises=noises, seed=seed, duplicate_deg=REGRASP_DUPLICATE_DEG,
-                         hull_rescue_threshold=REGRASP_RESCUE_THRESHOLD,
+                         hull_rescue_threshold=REGRASP_BRIDGE_THRESHOLD if bridges
+                         else REGRASP_RESCUE_THRESHOLD,
                          max_orientations=max_orientations)
 
 
@@ -116,7 +126,7 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     pipeline = pipeline or Pipeline(config=regrasp_predict_config(noises, seed,
                                                                   max_orientations))
     types = types_from_prediction(pipeline.predict(cloud), cloud, rotation_in, position_in,
-                                  snap_deg)
+                                  snap_deg, pipeline.config.score_threshold)
     if not types:
         raise PlanningError("the predictor kept no placement above its score threshold "
                             "that the observed cloud can rest on")
@@ -124,12 +134,15 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
 
 
 def types_from_prediction(prediction, cloud, rotation_in, position_in,
-                          snap_deg: float = REGRASP_SNAP_DEG) -> list[PlacementType]:
+                          snap_deg: float = REGRASP_SNAP_DEG,
+                          score_threshold: float | None = None) -> list[PlacementType]:
     """The prediction's types in the object frame of the observation, each turned onto
     the nearest resting face of the observed cloud's hull within ``snap_deg`` (0: not at
     all; :func:`stableplace.regrasp.placements.snap_to_faces`, which also drops types the
-    cloud says the part cannot rest in)."""
-    types = predicted_types(prediction, rotation_in, position_in)
+    cloud says the part cannot rest in). A type scored at most ``score_threshold`` (the
+    pipeline's: only a rescued hull face is) is a bridge."""
+    types = [replace(t, bridge=score_threshold is not None and t.score <= score_threshold)
+             for t in predicted_types(prediction, rotation_in, position_in)]
     if types and snap_deg > 0:
         points = (np.asarray(cloud.points) - position_in) @ np.asarray(rotation_in)
         types = snap_to_faces(types, points, max_deg=snap_deg)
