@@ -38,9 +38,10 @@ REGRASP_RESCUE_THRESHOLD = 1.0
 #: confident placement covers are kept as *bridge* types: intermediate placements a plan
 #: may pass through, never a flip goal (a goal D doubts is the rescue's failure above).
 #: The flips of the random objects lack such intermediates: the true types link 015 and
-#: 022, the confident predicted ones do not (docs/regrasp.md).
+#: 022, the confident predicted ones do not. With bridges 26 of 35 of their flips, 23 of
+#: 36 without (fifteenth session, docs/regrasp.md).
 REGRASP_BRIDGE_THRESHOLD = 0.5
-REGRASP_BRIDGES = False
+REGRASP_BRIDGES = True
 
 
 #: Distinct orientations of G that reach R and D for regrasping (``predict``: 64, a CPU
