@@ -29,10 +29,9 @@ PLAN_FORMAT = "stableplace-regrasp-plan/1"
 #: intermediate placements a flip goes through are rare outputs of G next to common ones,
 #: and with 10° the demo's T-nut was planned through a placement that tipped over.
 REGRASP_DUPLICATE_DEG = 3.0
-#: Regrasping plans only through placements D is confident of: no rescued hull faces
-#: (``PredictConfig.hull_rescue_threshold`` at 1 turns the rescue off). A wrong
-#: intermediate placement ends a task; a user reading ``predict``'s list can weigh a
-#: doubtful one.
+#: Without bridges, regrasping plans only through placements D is confident of: no
+#: rescued hull faces (``PredictConfig.hull_rescue_threshold`` at 1 turns the rescue
+#: off). As goals they failed: a doubtful flip goal that no grasp chain reaches.
 REGRASP_RESCUE_THRESHOLD = 1.0
 #: With bridges, hull faces D scores above this (and below its threshold) that no
 #: confident placement covers are kept as *bridge* types: intermediate placements a plan
