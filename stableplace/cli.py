@@ -410,6 +410,8 @@ def train_command(
 # -- regrasp ------------------------------------------------------------------------------
 PIECES_HELP = ("Concave parts as convex pieces in the simulator and in planning (the "
                "default; fingers may then go into a concavity), or as one convex hull.")
+TILTS_HELP = ("When no plan through placements reaches the goal type, let the part go "
+              "leaned on an edge of it, to fall onto it (the default), or do not.")
 
 
 @app.command("regrasp")
@@ -426,12 +428,13 @@ def regrasp_command(
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
+        tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
     data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
                           noises=noises, seed=seed, scale=scale, out=out, report=report,
-                          convex_pieces=convex_pieces)
+                          convex_pieces=convex_pieces, tilted_releases=tilted_releases)
     if as_json:
         _print_json(data)
     else:
@@ -458,12 +461,14 @@ def evaluate_regrasp_command(
         executor: str = _executor_option(),
         address: Optional[str] = _address_option(),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
+        tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Flip experiments: constrained tasks, predicted placements, executed in simulation."""
     from stableplace.regrasp.run import evaluate_regrasp
     data = evaluate_regrasp(objects, per_category=per_category, tasks=tasks, noises=noises,
                             seed=seed, out=out, executor=Executor(executor, workers, address),
-                            scale=scale, placements=placements, convex_pieces=convex_pieces)
+                            scale=scale, placements=placements, convex_pieces=convex_pieces,
+                            tilted_releases=tilted_releases)
     if as_json:
         _print_json(data)
     else:
@@ -473,8 +478,10 @@ def evaluate_regrasp_command(
                        f"steps {r['steps']}  {r.get('time', 0):6.1f} s  {r['reason']}")
         s = data["summary"]
         lucky = s.get("successes_ended_by_tip", 0)
+        tilted = s.get("successes_by_tilted_release", 0)
         typer.echo(f"success {s['successes']}/{s['tasks']}"
                    + (f" ({lucky} by a tip into the goal type)" if lucky else "")
+                   + (f" ({tilted} by a tilted release)" if tilted else "")
                    + f", mean steps {s['mean_steps']}, mean time {s['mean_time_s']} s")
 
 

@@ -88,7 +88,8 @@ def test_evaluate_regrasp_argument_errors(args, message):
 def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tmp_path):
     out = tmp_path / "results.json"
     settings = {"objects": "t_nut:0,key:1", "per_category": 2, "tasks": 1, "noises": 64,
-                "seed": 0, "scale": 1.0, "placements": "predicted", "convex_pieces": True}
+                "seed": 0, "scale": 1.0, "placements": "predicted", "convex_pieces": True,
+                "tilted_releases": True}
     # A run killed after both objects: their records are kept as they are, not recomputed
     # (a recomputation would take minutes and replace the marker reasons).
     finished = [{"object": name, "category": name.split("-")[0], "task": 0, "success": True,
@@ -111,6 +112,9 @@ def test_evaluate_regrasp_resumes_finished_objects_and_refuses_other_settings(tm
     hull = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64, "--hull",
                "-o", out)
     assert hull.returncode == 2 and "other settings" in hull.stderr
+    untilted = run("evaluate-regrasp", "--objects", "t_nut:0,key:1", "--noises", 64,
+                   "--no-tilted-releases", "-o", out)
+    assert untilted.returncode == 2 and "other settings" in untilted.stderr
 
 
 def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_path):
@@ -119,7 +123,8 @@ def test_evaluate_regrasp_takes_mesh_files_beside_catalog_parts(t_nut_mesh, tmp_
     out = tmp_path / "results.json"
     objects = f"{t_nut_mesh},key:1"
     settings = {"objects": objects, "per_category": 2, "tasks": 1, "noises": 64, "seed": 0,
-                "scale": 1.0, "placements": "predicted", "convex_pieces": True}
+                "scale": 1.0, "placements": "predicted", "convex_pieces": True,
+                "tilted_releases": True}
     finished = [{"object": name, "category": "x", "task": 0, "success": False, "steps": 0,
                  "time": 1.0, "reason": f"marker {name}", "unconstrained_draws": 0}
                 for name in ("t_nut", "key-test-0001")]
@@ -134,9 +139,11 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
     from stableplace.regrasp.experiment import summarize
     records = [{"success": True, "ended_by_tip": True, "steps": 3, "time": 1.0, "reason": ""},
                {"success": True, "ended_by_tip": False, "steps": 2, "time": 1.0, "reason": ""},
+               {"success": True, "ended_by_tip": False, "tilted_release": True, "steps": 1,
+                "time": 1.0, "reason": ""},
                {"success": False, "ended_by_tip": True, "steps": 6, "time": 1.0,
                 "reason": "tipped"},
                {"success": None, "steps": 0, "reason": "every draw was solvable in one step"}]
     summary = summarize(records)
-    assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"]) \
-        == (3, 2, 1)
+    assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"],
+            summary["successes_by_tilted_release"]) == (4, 3, 1, 1)

@@ -405,7 +405,9 @@ class Executor:
             return outcome(False, reason)
         settle(self.scene.world, self.body, RestConfig(max_time=4.0))
         note("rest")
-        tipped = self._angle_to(step.place.rotation) > config.tip_angle_deg
+        # A tilted release falls by design: measured against where it falls to.
+        rest = step.place.rotation if step.place.settles_to is None else step.place.settles_to
+        tipped = self._angle_to(rest) > config.tip_angle_deg
         return outcome(True, "", tipped)
 
     def _leaned(self, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -443,7 +445,10 @@ class Executor:
         config = self.config
         grasp = step.grasp
         q = step.place_solution.q_grasp
-        target = self._leaned(step.place.rotation, step.place.position)
+        # A tilted release is aimed as planned: snapped onto a face or leaned, it would
+        # be another pose.
+        target = pose_matrix(step.place.rotation, step.place.position) if step.place.tilted \
+            else self._leaned(step.place.rotation, step.place.position)
         q_above = q_below = None
         for attempt in range(1 + config.realign_passes):
             if config.track_in_hand:
@@ -490,11 +495,13 @@ class Executor:
         note("touched" if self._object_touches_table() else "hand touched")
         if not stopped:
             return "the object never touched the table while being placed"
-        # Open slowly: a sudden opening kicks a narrow part over.
+        # Open slowly: a sudden opening kicks a narrow part over. A tilted release opens
+        # fully: the part turns as it falls, and other parts of it swing past the pads.
         current = self.scene.opening()
+        opening = MAX_OPENING if step.place.tilted else grasp.opening
         steps = 12
         for k in range(1, steps + 1):
-            self._fingers(current + (grasp.opening - current) * k / steps, config.grip_force)
+            self._fingers(current + (opening - current) * k / steps, config.grip_force)
             self.wait(config.open_time / steps)
         note("opened")
         q_open = self.scene.arm()

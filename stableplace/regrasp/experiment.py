@@ -99,6 +99,9 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
                           # the goal reached by a placement that tipped over into it: luck
                           ended_by_tip=bool(result.get("executed"))
                           and bool(result["executed"][-1]["outcome"]["tipped"]),
+                          # the goal reached by a tilted release (regrasp.tilts): planned
+                          tilted_release=bool(result.get("executed"))
+                          and result["executed"][-1]["place"]["tilt_deg"] > 0,
                           planned_steps=len(result["plan"]["steps"]) if result.get("plan")
                           else None,
                           time=round(time.perf_counter() - start, 2),
@@ -116,6 +119,7 @@ def summarize(records: list[dict]) -> dict:
     done = [r for r in counted if r["success"]]
     return {"tasks": len(counted), "successes": len(done),
             "successes_ended_by_tip": sum(bool(r.get("ended_by_tip")) for r in done),
+            "successes_by_tilted_release": sum(bool(r.get("tilted_release")) for r in done),
             "success_rate": round(len(done) / len(counted), 4) if counted else None,
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
             "mean_time_s": round(float(np.mean([r["time"] for r in counted])), 2)

@@ -38,11 +38,21 @@ class Node:
     position: np.ndarray
     feasible: dict[int, GraspSolution] = field(default_factory=dict, repr=False)
     report: str = ""
+    #: A tilted release (:mod:`stableplace.regrasp.tilts`): the node's pose is the part
+    #: leaned on an edge, and let go there it falls to this rotation (its type at the
+    #: node's yaw). Such a node can only be placed into, never picked from.
+    settles_to: np.ndarray | None = None
+    tilt: float = 0.0                 # radians about the edge (0: a plain placement)
+
+    @property
+    def tilted(self) -> bool:
+        return self.settles_to is not None
 
     def to_dict(self) -> dict:
         return {"id": self.id, "type": self.type,
                 "rotation": np.round(self.rotation, 8).tolist(),
                 "position": np.round(self.position, 8).tolist(),
+                "tilt_deg": round(float(np.rad2deg(self.tilt)), 3),
                 "feasible_grasps": len(self.feasible), "feasibility": self.report}
 
 
@@ -107,7 +117,7 @@ class ManipulationGraph:
         else:
             node.feasible, node.report = report.solutions, report.summary()
         self.nodes[node.id] = node
-        self.graph.add_node(node.id, type=node.type)
+        self.graph.add_node(node.id, type=node.type, tilted=node.tilted)
         for other in self.nodes.values():
             if other.id == node.id:
                 continue
@@ -118,16 +128,18 @@ class ManipulationGraph:
     def edge_grasps(self, a: int, b: int) -> list[int]:
         return self.graph.edges[a, b]["grasps"] if self.graph.has_edge(a, b) else []
 
-    def goal_nodes(self, goal_type: int) -> list[int]:
-        return [n.id for n in self.nodes.values() if n.type == goal_type and n.id != INITIAL]
+    def goal_nodes(self, goal_type: int, tilted: bool = False) -> list[int]:
+        """Nodes of the goal type; with ``tilted``, its tilted releases too."""
+        return [n.id for n in self.nodes.values() if n.type == goal_type and n.id != INITIAL
+                and (tilted or not n.tilted)]
 
     def one_step_goals(self, goal_type: int, start: int = INITIAL) -> list[int]:
-        """Goal-type nodes one shared grasp away from ``start``."""
+        """Goal-type placements (no tilted releases) one shared grasp away from ``start``."""
         return [g for g in self.goal_nodes(goal_type) if self.graph.has_edge(start, g)]
 
     def shortest_path(self, goal_type: int, start: int = INITIAL,
                       quality: dict[int, float] | None = None,
-                      avoid_types: frozenset = frozenset()) -> list[int]:
+                      avoid_types: frozenset = frozenset(), tilted: bool = False) -> list[int]:
         """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
         saying why there is none.
 
@@ -137,16 +149,23 @@ class ManipulationGraph:
         + 0.05 when its best grasp holds the part at a point or an edge (contact patch
         under :data:`~stableplace.grasping.shared.MIN_PATCH`). The penalty of a whole
         path stays below one step for paths of up to 6 steps, so fewer steps always win.
-        Nodes of ``avoid_types`` (but the start and the goal type's) are left out."""
+        Nodes of ``avoid_types`` (but the start and the goal type's) are left out, and so
+        are tilted releases, but, with ``tilted``, the goal type's: the part would not stay
+        where a next step picks it."""
         avoid = set(avoid_types) - {goal_type}
+
+        def usable(data) -> bool:
+            if data.get("tilted"):
+                return tilted and data["type"] == goal_type
+            return data["type"] not in avoid
         graph = self.graph.subgraph(n for n, data in self.graph.nodes(data=True)
-                                    if n == start or data["type"] not in avoid)
+                                    if n == start or usable(data))
         if start in self.goal_nodes(goal_type):
             return [start]
         if not self.nodes[start].feasible:
             raise PlanningError(f"no feasible grasp in the initial placement "
                                 f"({self.nodes[start].report})")
-        goals = self.goal_nodes(goal_type)
+        goals = self.goal_nodes(goal_type, tilted)
         if not any(self.nodes[g].feasible for g in goals):
             raise PlanningError(f"no feasible grasp in any placement of goal type {goal_type}")
         lengths = nx.single_source_shortest_path_length(graph, start)

@@ -32,6 +32,7 @@ from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, Planning
 from stableplace.regrasp.placements import PlacementType, closest_type, roll_variants
 from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import Support, com_estimate, support_of
+from stableplace.regrasp.tilts import TiltConfig, TiltedPose, tilted_poses
 
 INIT_GROUP = "initial"
 #: m: how close the hull of each of the cloud's convex pieces lies to it, when the
@@ -95,6 +96,8 @@ class PlannerConfig:
     #: default); planning into a concavity of a part simulated as its hull, the fingers
     #: would meet the hull's faces there (docs/regrasp.md).
     obstacle_tolerance: float = 0.0
+    #: Tilted releases into the goal type (:mod:`stableplace.regrasp.tilts`); None: off.
+    tilts: TiltConfig | None = field(default_factory=TiltConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
 
@@ -118,7 +121,11 @@ class Step:
                 "place": {"node": self.place.id, "type": self.place.type,
                           "object_rotation": np.round(self.place.rotation, 8).tolist(),
                           "object_position": np.round(self.place.position, 8).tolist(),
-                          "joints": self.place_solution.to_dict()}}
+                          "joints": self.place_solution.to_dict(),
+                          # A tilted release: let go leaned, the part falls onto its type.
+                          "tilt_deg": round(float(np.rad2deg(self.place.tilt)), 3),
+                          "falls_to_rotation": None if self.place.settles_to is None
+                          else np.round(self.place.settles_to, 8).tolist()}}
 
 
 @dataclass
@@ -128,6 +135,11 @@ class Plan:
     one_step: dict            # {"possible": bool, "reason": str}
     type_sequence: list
 
+    @property
+    def tilted_release(self) -> bool:
+        """Whether it ends with a tilted release (:mod:`stableplace.regrasp.tilts`)."""
+        return bool(self.steps) and self.steps[-1].place.tilted
+
     def to_dict(self) -> dict:
         steps = [step.to_dict() for step in self.steps]
         # Where the part rests between steps: the place of every step but the last.
@@ -135,7 +147,8 @@ class Plan:
                          ("node", "type", "object_rotation", "object_position")}
                         for step in steps[:-1]]
         return {"goal_type": self.goal_type, "one_step": self.one_step,
-                "type_sequence": self.type_sequence, "steps": steps,
+                "type_sequence": self.type_sequence, "tilted_release": self.tilted_release,
+                "steps": steps,
                 "intermediate_placements": intermediate}
 
 
@@ -171,6 +184,7 @@ class RegraspPlanner:
         self.grasps = sample_grasps(points, rng, self.config.grasp, downs=downs)
         if not self.grasps:
             raise PlanningError("no antipodal grasp fits the hand on this object")
+        self._grasp_poses = np.array([g.pose for g in self.grasps])
         self.graph = ManipulationGraph(self.scene, self.grasps, self.config.feasibility)
         own = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
                for t in types}
@@ -179,8 +193,8 @@ class RegraspPlanner:
         self.masks = {k: np.logical_or.reduce([m for _, _, m in v])
                       for k, v in self.variants.items()}
         self._node_masks: dict[int, np.ndarray] = {}
-        com = com_estimate(self.points)
-        supports = {t.id: support_of(self.points, com, t.rotation) for t in types}
+        self.com = com_estimate(self.points)
+        supports = {t.id: support_of(self.points, self.com, t.rotation) for t in types}
         self.quality = {t.id: placement_quality(t, supports[t.id]) for t in types}
         #: Types the cloud says the part cannot rest in (centre of mass outside the
         #: support): never planned through, only started from or aimed at.
@@ -189,6 +203,9 @@ class RegraspPlanner:
         #: so, :meth:`avoid`): never planned through again, like ``cannot_rest``.
         self.avoided: set[int] = set()
         self._nodes_of_type: dict[int, list[Node]] = {}
+        #: Per goal type, its tilted releases that get nodes, with their stage 1–2 masks.
+        self._tilted: dict[int, list[tuple[TiltedPose, np.ndarray]]] = {}
+        self._tilted_nodes_of_type: dict[int, list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
 
@@ -226,6 +243,41 @@ class RegraspPlanner:
         return variants + [(r, h, m) for shared, r, h, m in
                            scored[:self.config.kept_rolls - 1] if shared > 0]
 
+    def _tilted_variants(self, type_id: int, initial_mask: np.ndarray
+                         ) -> list[tuple[TiltedPose, np.ndarray]]:
+        """The type's tilted releases (:func:`tilted_poses`) whose grasps pass stages 1–2
+        where the type's own pose lets them not, the ``kept`` of them that add most such
+        grasps shared with the other types and the initial placement (``initial_mask``,
+        of the first plan that asks) first: the ones that can link it."""
+        if type_id not in self._tilted:
+            found: list[tuple[TiltedPose, np.ndarray]] = []
+            tilts = self.config.tilts
+            if tilts is not None and tilts.kept > 0:
+                placement_type = self.types[type_id]
+                elsewhere = np.logical_or.reduce(
+                    [initial_mask] + [m for k, m in self.masks.items() if k != type_id])
+                scored = []
+                for pose in tilted_poses(placement_type.rotation, placement_type.height,
+                                         self.points, self.com, tilts):
+                    mask = self._prefilter(pose.rotation, np.array([0.0, 0.0, pose.height]))
+                    mask &= pose.fall_clears_the_hand(self._grasp_poses)
+                    new = mask & ~self.masks[type_id]
+                    scored.append((int(np.sum(new & elsewhere)), int(np.sum(new)), pose, mask))
+                scored.sort(key=lambda item: (-item[0], -item[1]))
+                found = [(pose, mask) for _, new, pose, mask in scored[:tilts.kept] if new]
+            self._tilted[type_id] = found
+        return self._tilted[type_id]
+
+    def group_masks(self, initial_mask: np.ndarray, goal_type: int | None = None
+                    ) -> dict:
+        """Stage 1–2 masks of the initial pose and of each type; the goal's with its
+        tilted releases."""
+        masks = {INIT_GROUP: initial_mask, **self.masks}
+        if goal_type is not None:
+            for _, mask in self._tilted_variants(goal_type, initial_mask):
+                masks[goal_type] = masks[goal_type] | mask
+        return masks
+
     # -- types ------------------------------------------------------------------------
     def type_of(self, rotation: np.ndarray) -> tuple[int, float]:
         """Closest placement type of an object rotation and the angle (radians) to it."""
@@ -235,10 +287,11 @@ class RegraspPlanner:
         angle = self.types[type_id].angle_to(gravity_direction(rotation))
         return bool(angle <= np.deg2rad(self.config.type_tolerance_deg))
 
-    def type_graph(self, initial_mask: np.ndarray) -> nx.Graph:
-        """Groups (the initial pose and each type) joined where a grasp passes both."""
+    def type_graph(self, initial_mask: np.ndarray, goal_type: int | None = None) -> nx.Graph:
+        """Groups (the initial pose and each type) joined where a grasp passes both; the
+        goal type's tilted releases count as the goal."""
         graph = nx.Graph()
-        masks = {INIT_GROUP: initial_mask, **self.masks}
+        masks = self.group_masks(initial_mask, goal_type)
         graph.add_nodes_from(masks)
         for (a, ma), (b, mb) in itertools.combinations(masks.items(), 2):
             common = int(np.sum(ma & mb))
@@ -247,10 +300,13 @@ class RegraspPlanner:
         return graph
 
     # -- nodes ------------------------------------------------------------------------
+    def _positions(self, xy) -> list:
+        return list(self.config.positions) or node_positions(
+            xy, self.scene.base_position, self.config.side_positions)
+
     def _nodes(self, type_id: int, xy) -> list[Node]:
         if type_id not in self._nodes_of_type:
-            positions = list(self.config.positions) or node_positions(
-                xy, self.scene.base_position, self.config.side_positions)
+            positions = self._positions(xy)
             nodes = []
             for rotation, height, mask in self.variants[type_id]:
                 posed = replace(self.types[type_id], rotation=rotation, height=height)
@@ -261,6 +317,26 @@ class RegraspPlanner:
                 nodes += added
             self._nodes_of_type[type_id] = nodes
         return self._nodes_of_type[type_id]
+
+    def _tilted_nodes(self, type_id: int, xy) -> list[Node]:
+        """Nodes of the type's tilted releases (:meth:`_tilted_variants`, computed by then),
+        at the same positions and yaws as its own."""
+        if type_id not in self._tilted_nodes_of_type:
+            placement_type = self.types[type_id]
+            nodes = []
+            for pose, mask in self._tilted.get(type_id, []):
+                posed = replace(placement_type, rotation=pose.rotation, height=pose.height)
+                added = sample_nodes([posed], self._positions(xy), self.config.yaws, self.rng,
+                                     first_id=self._next_id, centre=self.centre)
+                self._next_id += len(added)
+                for node in added:
+                    # node.rotation = yaw · tilted; the fall undoes the tilt, not the yaw.
+                    node.settles_to = node.rotation @ pose.rotation.T @ placement_type.rotation
+                    node.tilt = pose.tilt
+                    self._node_masks[node.id] = mask
+                nodes += added
+            self._tilted_nodes_of_type[type_id] = nodes
+        return self._tilted_nodes_of_type[type_id]
 
     def _evaluate(self, node: Node, worth: np.ndarray) -> None:
         """Full feasibility checks of the grasps in ``worth`` not yet tried on ``node``
@@ -280,27 +356,51 @@ class RegraspPlanner:
              max_steps: int | None = None) -> Plan:
         """The fewest pick-and-place steps from the object at (rotation, position) to a
         placement of ``goal_type``; raises :class:`PlanningError` saying why there is none.
-        An object already in the goal type gets an empty plan."""
+        An object already in the goal type gets an empty plan.
+
+        Placements only, as the paper plans; when they cannot reach the goal, tilted
+        releases into the goal type too (:mod:`stableplace.regrasp.tilts`, unless
+        ``PlannerConfig.tilts`` is None). ``one_step`` always says whether one plain
+        pick-and-place would do: a task it cannot do is a constrained one."""
         if goal_type not in self.types:
             raise PlanningError(f"unknown goal type {goal_type}; types: "
                                 f"{', '.join(map(str, sorted(self.types)))}")
         max_steps = self.config.max_steps if max_steps is None else max_steps
         rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+        if self.in_type(rotation, goal_type):
+            return Plan(goal_type, [], {"possible": True, "reason": "already in goal type"},
+                        [INIT_GROUP])
         initial_type, _ = self.type_of(rotation)
         initial = Node(INITIAL, initial_type, rotation, position)
         self._evaluated.pop(INITIAL, None)
         initial_mask = self._prefilter(rotation, position)
-        groups = self.type_graph(initial_mask)
+        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
+        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        try:
+            return self._search(initial, initial_mask, goal_type, max_steps, tilted=False)
+        except PlanningError as error:
+            if self.config.tilts is None or self.config.tilts.kept <= 0:
+                raise
+            plain = error
+        try:
+            return self._search(initial, initial_mask, goal_type, max_steps, tilted=True)
+        except PlanningError as error:
+            raise PlanningError(f"{plain}; with tilted releases into it: {error}") from None
+
+    def _search(self, initial: Node, initial_mask: np.ndarray, goal_type: int,
+                max_steps: int, tilted: bool) -> Plan:
+        """Along the shortest type sequences, shortest first (:meth:`plan`); with
+        ``tilted``, the goal type's tilted releases count as the goal."""
+        rotation, position = initial.rotation, initial.position
+        goal_tilts = goal_type if tilted else None
+        groups = self.type_graph(initial_mask, goal_tilts)
         groups.remove_nodes_from((self.cannot_rest | self.avoided) - {goal_type})
         direct = groups.has_edge(INIT_GROUP, goal_type)
         one_step = {"possible": False, "reason": "no grasp candidate is steep enough and "
                     "clear of the table in both the initial and the goal placements"}
-        if self.in_type(rotation, goal_type):
-            return Plan(goal_type, [], {"possible": True, "reason": "already in goal type"},
-                        [INIT_GROUP])
-        masks = {INIT_GROUP: initial_mask, **self.masks}
-        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
-        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        if tilted:
+            one_step = {"possible": False, "reason": "no plan through placements alone"}
+        masks = self.group_masks(initial_mask, goal_tilts)
         last_error = PlanningError(
             f"no sequence of placement types links the initial placement to goal type "
             f"{goal_type} (no grasp passes the geometric checks in two consecutive ones)")
@@ -316,9 +416,13 @@ class RegraspPlanner:
                 worth = masks[path[k - 1]] & masks[group]
                 if k + 1 < len(path):
                     worth |= masks[path[k + 1]] & masks[group]
-                for node in self._nodes(group, (position + rotation @ self.centre)[:2]):
+                xy = (position + rotation @ self.centre)[:2]
+                nodes = self._nodes(group, xy)
+                if group == goal_tilts:
+                    nodes = nodes + self._tilted_nodes(group, xy)
+                for node in nodes:
                     self._evaluate(node, worth & masks[group])
-            if direct and path == [INIT_GROUP, goal_type]:
+            if not tilted and direct and path == [INIT_GROUP, goal_type]:
                 goals = self.graph.one_step_goals(goal_type)
                 one_step = {"possible": bool(goals),
                             "reason": f"{len(goals)} goal placements share a grasp with the "
@@ -327,7 +431,8 @@ class RegraspPlanner:
                                       "initial one (IK, collisions)"}
             try:
                 nodes = self.graph.shortest_path(goal_type, quality=self.quality,
-                                                 avoid_types=frozenset(self.avoided))
+                                                 avoid_types=frozenset(self.avoided),
+                                                 tilted=tilted)
             except PlanningError as error:
                 last_error = error
                 continue

@@ -24,7 +24,8 @@ def load_source(source, scale: float = 1.0):
 
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
-                   report: Path | None = None, convex_pieces: bool = True) -> dict:
+                   report: Path | None = None, convex_pieces: bool = True,
+                   tilted_releases: bool = True) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
@@ -40,7 +41,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                             seed=seed)
     data = run_regrasp(obj, points, types, rotation, position, goal,
                        np.random.default_rng(seed), execute=execute, gui=gui,
-                       config=RegraspConfig(noises=noises, convex_pieces=convex_pieces))
+                       config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
+                                            tilted_releases=tilted_releases))
     data["input"] = str(source)
     data["placements"] = placements
     if data.get("plan") is None:
@@ -92,7 +94,8 @@ def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
 
 def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=0,
                      out: Path | None = None, executor=None, scale: float = 1.0,
-                     placements: str = "predicted", convex_pieces: bool = True) -> dict:
+                     placements: str = "predicted", convex_pieces: bool = True,
+                     tilted_releases: bool = True) -> dict:
     """The flip experiment on every object, one worker task per object.
 
     ``placements="oracle"`` plans with the true mesh's placement types instead of the
@@ -115,13 +118,16 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     executor = executor or Executor()
     config = ExperimentConfig(tasks=tasks, source=placements,
                               regrasp=RegraspConfig(noises=noises,
-                                                    convex_pieces=convex_pieces))
+                                                    convex_pieces=convex_pieces,
+                                                    tilted_releases=tilted_releases))
     settings = {"objects": objects, "per_category": per_category, "tasks": tasks,
                 "noises": noises, "seed": seed, "scale": scale, "placements": placements}
     # Written only when on: results files from before the pieces (hull runs) resume
-    # with --hull.
+    # with --hull, from before the tilted releases with --no-tilted-releases.
     if convex_pieces:
         settings["convex_pieces"] = True
+    if tilted_releases:
+        settings["tilted_releases"] = True
     parts = experiment_objects(objects, per_category, scale)
     finished: dict[str, list[dict]] = {}
     if out is not None and Path(out).is_file():

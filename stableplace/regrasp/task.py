@@ -90,6 +90,9 @@ class RegraspConfig:
     #: can then go into a concavity, and meet the part there. On since the fifteenth
     #: session's flip experiments (random objects 23 of 36, was 15; docs/regrasp.md).
     convex_pieces: bool = True
+    #: When no plan through placements reaches the goal type, plan tilted releases into
+    #: it as well (:mod:`stableplace.regrasp.tilts`; off: ``PlannerConfig.tilts`` None).
+    tilted_releases: bool = True
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
@@ -225,6 +228,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
         planner_config = config.planner
         if config.convex_pieces and planner_config.obstacle_tolerance <= 0:
             planner_config = replace(planner_config, obstacle_tolerance=PIECE_TOLERANCE)
+        if not config.tilted_releases:
+            planner_config = replace(planner_config, tilts=None)
         planner = RegraspPlanner(points, types, rng, planner_config,
                                  extra_downs=gravity_direction(rotation_in)[None])
     except PlanningError as error:          # e.g. no antipodal grasp fits the hand
