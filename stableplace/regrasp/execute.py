@@ -38,6 +38,7 @@ import numpy as np
 
 from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction, \
     pose_matrix
+from stableplace.regrasp.motion import rrt_connect, shortcut
 from stableplace.regrasp.placements import resting_faces, turn_onto_face
 from stableplace.regrasp.planner import Step
 from stableplace.regrasp.scene import (ARM_EFFORT, ARM_JOINTS, FINGER_JOINTS, HOME, MAX_OPENING,
@@ -104,10 +105,12 @@ class StepOutcome:
     #: failed before the part left the table (knocked on the way to the grasp): it lies
     #: somewhere on the table, and a plan from there may still reach the goal
     retry: bool = False
+    #: transits of the step that found no clear way and went through HOME unchecked
+    unchecked_transits: int = 0
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "tipped": self.tipped,
-                "retry": self.retry,
+                "retry": self.retry, "unchecked_transits": self.unchecked_transits,
                 "object_rotation": np.round(self.rotation, 8).tolist(),
                 "object_position": np.round(self.position, 8).tolist(),
                 "sim_time": round(self.sim_time, 3),
@@ -127,7 +130,8 @@ HELD_TABLE_MARGIN = 0.01
 
 
 def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (),
-                      held: np.ndarray | None = None) -> list[np.ndarray] | None:
+                      held: np.ndarray | None = None,
+                      rng: np.random.Generator | None = None) -> list[np.ndarray] | None:
     """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
 
     Straight when the joint segment is clear of the table and ``bodies`` (checked in the
@@ -143,6 +147,9 @@ def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (
     ``HELD_TABLE_MARGIN`` from the table too. Random object ``035``, 12 cm long and held
     near one end, was dragged over the table by a straight carry and wrenched out of the
     hand.
+
+    With ``rng``, when every one of those is blocked: a path found by
+    :func:`~stableplace.regrasp.motion.rrt_connect` under the same checks, shortcut.
     """
     def clearance(q) -> float:
         planning.set_arm(q)
@@ -170,6 +177,10 @@ def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (
     for waypoints in ([HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]):
         if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
             return [*waypoints, q_to]
+    if rng is not None:
+        path = rrt_connect(q_from, q_to, clear, planning.limits.sample, rng)
+        if path is not None:
+            return shortcut(path, clear, rng)[1:]
     return None
 
 
@@ -181,8 +192,13 @@ class Executor:
     """
 
     def __init__(self, scene: Scene, body: Body, planning: Scene,
-                 config: ExecutionConfig | None = None, points: np.ndarray | None = None):
+                 config: ExecutionConfig | None = None, points: np.ndarray | None = None,
+                 rng: np.random.Generator | None = None):
         self.scene, self.body, self.planning = scene, body, planning
+        #: The transits' random searches (:func:`transit_waypoints`).
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        #: Transits that found no clear way and went through HOME unchecked.
+        self.unchecked_transits = 0
         # The observed cloud (object frame): the support estimate for leaning (never the mesh).
         self.points = points
         self.com = com_estimate(points) if points is not None else None
@@ -332,7 +348,7 @@ class Executor:
             bodies = (self.planning.obstacle,)
         held = np.linalg.inv(self.object_in_hand()) \
             if carry and self.planning.obstacle is not None else None
-        way = transit_waypoints(self.planning, q_from, q_to, bodies, held)
+        way = transit_waypoints(self.planning, q_from, q_to, bodies, held, self.rng)
         if way is None:
             # Just after a place the hand is still close above the part, and every way
             # from there sweeps a finger through it (a 58 mm ring lying on its side was
@@ -341,8 +357,14 @@ class Executor:
             rise = position + np.array([0.0, 0.0, self.config.clear_rise])
             if self._cartesian(rotation, rise, self.scene.arm(),
                                5 * self.config.cartesian_speed) is not None:
-                way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies, held)
-        for q in way if way is not None else [HOME, q_to]:
+                way = transit_waypoints(self.planning, self.scene.arm(), q_to, bodies, held,
+                                        self.rng)
+        if way is None:
+            # Nothing found clear: through HOME unchecked, counted in the step's outcome
+            # (random object 011 was knocked so three times before RRT-Connect was added).
+            self.unchecked_transits += 1
+            way = [HOME, q_to]
+        for q in way:
             self.move(q)
 
     def _angle_to(self, rotation: np.ndarray) -> float:
@@ -353,6 +375,7 @@ class Executor:
     # -- one step -------------------------------------------------------------------
     def pick_and_place(self, step: Step) -> StepOutcome:
         start_time = self.scene.world.sim_time
+        unchecked_before = self.unchecked_transits
         pick, place, grasp = step.pick_solution, step.place_solution, step.grasp
         trace: list = []
         config = self.config
@@ -365,7 +388,8 @@ class Executor:
                     retry: bool = False) -> StepOutcome:
             rotation, position = self.scene.world.pose(self.body)
             return StepOutcome(ok, reason, rotation, position,
-                               self.scene.world.sim_time - start_time, trace, tipped, retry)
+                               self.scene.world.sim_time - start_time, trace, tipped, retry,
+                               self.unchecked_transits - unchecked_before)
 
         # Pick.
         resting = self.scene.world.pose(self.body)
