@@ -76,10 +76,9 @@ def rrt_connect(q_from, q_to, segment_clear: SegmentCheck,
             if not segment_clear(other.nodes[index], q_next):
                 break
             index = other.add(q_next, index)
-            if np.array_equal(q_next, q_new):
-                ends = {id(grow): added, id(other): index}
-                path = start.branch(ends[id(start)]) + goal.branch(ends[id(goal)])[::-1][1:]
-                return path
+            if np.array_equal(q_next, q_new):       # the trees meet at q_new
+                from_start, from_goal = (added, index) if grow is start else (index, added)
+                return start.branch(from_start) + goal.branch(from_goal)[::-1][1:]
         trees.reverse()
     return None
 
