@@ -24,6 +24,8 @@ from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of
                                         table_contact_points)
 from stableplace.regrasp.task import placement_types, run_regrasp
 
+from clouds import box_cloud
+
 #: G's outputs for the acceptance test (the CLI's default is 1024).
 NOISES = 1024
 
@@ -173,14 +175,6 @@ def test_the_scene_couples_the_fingers_and_nothing_else():
 
 def rotation_about_axis(axis, angle):
     return Rotation.from_rotvec(np.asarray(axis, float) * angle).as_matrix()
-
-
-def box_cloud(size, count=3000, seed=0):
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(-0.5, 0.5, (count, 3)) * size
-    axis = rng.integers(0, 3, count)
-    points[np.arange(count), axis] = np.sign(rng.standard_normal(count)) * size[axis] / 2
-    return points
 
 
 def test_the_way_to_a_pick_goes_over_the_part_not_through_it():

@@ -12,15 +12,9 @@ from stableplace.regrasp.tilts import TiltConfig, edge_tip_angles, tilted_poses
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.world import World
 
+from clouds import box_cloud
+
 PLATE = np.array([0.06, 0.04, 0.01])        # lying flat: 60 × 40 mm face, 10 mm thick
-
-
-def box_cloud(size, count=4000, seed=0):
-    rng = np.random.default_rng(seed)
-    points = rng.uniform(-0.5, 0.5, (count, 3)) * size
-    axis = rng.integers(0, 3, count)
-    points[np.arange(count), axis] = np.sign(rng.standard_normal(count)) * size[axis] / 2
-    return points
 
 
 def test_the_tipping_angle_of_a_box_edge_is_atan_of_half_width_over_half_height():
