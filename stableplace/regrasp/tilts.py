@@ -21,7 +21,7 @@ All poses are object frame → world (z up, table z = 0).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -51,8 +51,7 @@ class TiltedPose:
     height: float                      # z of the object origin in that pose
     tilt: float                        # radians about the edge
     tip_angle: float                   # radians: the edge's estimated tipping angle
-    #: World unit axis of the lean, along the edge: the fall turns by −tilt about it.
-    axis: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    axis: np.ndarray                   # world unit, along the edge: the fall is −tilt about it
 
     def fall_clears_the_hand(self, grasp_poses: np.ndarray,
                              max_closing_deg: float = 35.0) -> np.ndarray:
