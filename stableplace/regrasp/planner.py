@@ -304,37 +304,36 @@ class RegraspPlanner:
         return list(self.config.positions) or node_positions(
             xy, self.scene.base_position, self.config.side_positions)
 
+    def _variant_nodes(self, type_id: int, rotation: np.ndarray, height: float,
+                       mask: np.ndarray, xy) -> list[Node]:
+        """Nodes of one pose of a type (its own, a roll, a tilted release) at the
+        type's positions and ``yaws``; their grasps are limited to ``mask``."""
+        posed = replace(self.types[type_id], rotation=rotation, height=height)
+        added = sample_nodes([posed], self._positions(xy), self.config.yaws, self.rng,
+                             first_id=self._next_id, centre=self.centre)
+        self._next_id += len(added)
+        self._node_masks.update({node.id: mask for node in added})
+        return added
+
     def _nodes(self, type_id: int, xy) -> list[Node]:
         if type_id not in self._nodes_of_type:
-            positions = self._positions(xy)
-            nodes = []
-            for rotation, height, mask in self.variants[type_id]:
-                posed = replace(self.types[type_id], rotation=rotation, height=height)
-                added = sample_nodes([posed], positions, self.config.yaws, self.rng,
-                                     first_id=self._next_id, centre=self.centre)
-                self._next_id += len(added)
-                self._node_masks.update({node.id: mask for node in added})
-                nodes += added
-            self._nodes_of_type[type_id] = nodes
+            self._nodes_of_type[type_id] = [
+                node for rotation, height, mask in self.variants[type_id]
+                for node in self._variant_nodes(type_id, rotation, height, mask, xy)]
         return self._nodes_of_type[type_id]
 
     def _tilted_nodes(self, type_id: int, xy) -> list[Node]:
         """Nodes of the type's tilted releases (:meth:`_tilted_variants`, computed by then),
         at the same positions and yaws as its own."""
         if type_id not in self._tilted_nodes_of_type:
-            placement_type = self.types[type_id]
+            rest = self.types[type_id].rotation
             nodes = []
             for pose, mask in self._tilted.get(type_id, []):
-                posed = replace(placement_type, rotation=pose.rotation, height=pose.height)
-                added = sample_nodes([posed], self._positions(xy), self.config.yaws, self.rng,
-                                     first_id=self._next_id, centre=self.centre)
-                self._next_id += len(added)
-                for node in added:
+                for node in self._variant_nodes(type_id, pose.rotation, pose.height, mask, xy):
                     # node.rotation = yaw · tilted; the fall undoes the tilt, not the yaw.
-                    node.settles_to = node.rotation @ pose.rotation.T @ placement_type.rotation
+                    node.settles_to = node.rotation @ pose.rotation.T @ rest
                     node.tilt = pose.tilt
-                    self._node_masks[node.id] = mask
-                nodes += added
+                    nodes.append(node)
             self._tilted_nodes_of_type[type_id] = nodes
         return self._tilted_nodes_of_type[type_id]
 
@@ -396,10 +395,9 @@ class RegraspPlanner:
         groups = self.type_graph(initial_mask, goal_tilts)
         groups.remove_nodes_from((self.cannot_rest | self.avoided) - {goal_type})
         direct = groups.has_edge(INIT_GROUP, goal_type)
-        one_step = {"possible": False, "reason": "no grasp candidate is steep enough and "
-                    "clear of the table in both the initial and the goal placements"}
-        if tilted:
-            one_step = {"possible": False, "reason": "no plan through placements alone"}
+        one_step = {"possible": False, "reason": "no plan through placements alone"
+                    if tilted else "no grasp candidate is steep enough and clear of the "
+                    "table in both the initial and the goal placements"}
         masks = self.group_masks(initial_mask, goal_tilts)
         last_error = PlanningError(
             f"no sequence of placement types links the initial placement to goal type "
