@@ -300,8 +300,8 @@ class Executor:
         return self.planning.solve_ik(rotation, position, np.random.default_rng(0),
                                       seeds=(q_near,), restarts=0)
 
-    def _descent_ends(self, rotation: np.ndarray, position: np.ndarray, q_near
-                      ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    def _descent_ends(self, rotation: np.ndarray, position: np.ndarray, q_near,
+                      search: bool = True) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Joint configurations where the place descent of the TCP pose (rotation,
         position) starts and ends, and how far below ``position`` it ends; None when IK
         reaches no start.
@@ -310,13 +310,14 @@ class Executor:
         (seeded with ``q_near``, then with the start), else half as deep, else at the
         planned pose itself: a steep approach near the arm's joint limits reaches the
         pose the planner checked but not always 6 mm lower (a T-nut test part failed so
-        on its second place).
+        on its second place). Without ``search`` (a release above the table) it ends
+        at the planned pose.
         """
         up = np.array([0.0, 0.0, 1.0])
         above = self._ik_near(rotation, position + self.config.descent_start * up, q_near)
         if above is None:
             return None
-        limit = self.config.descent_limit
+        limit = self.config.descent_limit if search else 0.0
         for depth, near in ((limit, q_near), (limit, above), (limit / 2, above), (0.0, above)):
             below = self._ik_near(rotation, position - depth * up, near)
             if below is not None:
@@ -473,6 +474,8 @@ class Executor:
         # be another pose.
         target = pose_matrix(step.place.rotation, step.place.position) if step.place.tilted \
             else self._leaned(step.place.rotation, step.place.position)
+        # A release planned above the table goes down to its pose, not on until contact.
+        dropped = step.place.drop
         q_above = q_below = None
         for attempt in range(1 + config.realign_passes):
             if config.track_in_hand:
@@ -487,7 +490,7 @@ class Executor:
             else:
                 tcp_target = target @ grasp.pose
             rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
-            ends = self._descent_ends(rotation, position, q)
+            ends = self._descent_ends(rotation, position, q, search=dropped == 0)
             if ends is None:
                 if q_above is not None:
                     break               # keep the last reachable aim
@@ -495,7 +498,8 @@ class Executor:
                     # The part hangs so far off the grasp that the tracked aim is out of
                     # reach: fall back to the planned TCP pose (it was checked by IK).
                     tcp_target = target @ grasp.pose
-                    ends = self._descent_ends(tcp_target[:3, :3], tcp_target[:3, 3], q)
+                    ends = self._descent_ends(tcp_target[:3, :3], tcp_target[:3, 3], q,
+                                              search=dropped == 0)
                 if ends is None:
                     return "IK failed for the place descent"
             if q_above is not None and np.max(np.abs(ends[0] - self.scene.arm())) \
@@ -516,8 +520,11 @@ class Executor:
         span = config.descent_start + depth
         stopped = self.move(q_below, duration=span / config.cartesian_speed,
                             stop=self._touching)
-        note("touched" if self._object_touches_table() else "hand touched")
-        if not stopped:
+        if dropped > 0:
+            note("above the table")
+        else:
+            note("touched" if self._object_touches_table() else "hand touched")
+        if not stopped and dropped == 0:
             return "the object never touched the table while being placed"
         # Open slowly: a sudden opening kicks a narrow part over. A tilted release opens
         # fully: the part turns as it falls, and other parts of it swing past the pads.

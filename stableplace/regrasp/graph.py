@@ -43,6 +43,7 @@ class Node:
     #: node's yaw). Such a node can only be placed into, never picked from.
     settles_to: np.ndarray | None = None
     tilt: float = 0.0                 # radians about the edge (0: a plain placement)
+    drop: float = 0.0                 # m above the table its lowest point is let go at
 
     @property
     def tilted(self) -> bool:
@@ -53,6 +54,7 @@ class Node:
                 "rotation": np.round(self.rotation, 8).tolist(),
                 "position": np.round(self.position, 8).tolist(),
                 "tilt_deg": round(float(np.rad2deg(self.tilt)), 3),
+                "drop_m": round(float(self.drop), 4),
                 "feasible_grasps": len(self.feasible), "feasibility": self.report}
 
 

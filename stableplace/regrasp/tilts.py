@@ -43,6 +43,11 @@ class TiltConfig:
     #: face (a T-nut's long side) lets it roll on over its far edge.
     min_support_tip_deg: float = 15.0
     kept: int = 3                      # tilted poses that get nodes (the most useful)
+    #: Heights (m) of the part's lowest point above the table at which it is let go
+    #: when no lean touching the table links the goal: a small part's lean puts the
+    #: hand below the table, and from a little higher it falls onto its edge and over
+    #: onto the face all the same (the clamps of the catalog, 50 × 50 × 8.5 mm).
+    drop_heights: tuple = (0.015, 0.03)
 
 
 @dataclass(frozen=True)
@@ -52,6 +57,7 @@ class TiltedPose:
     tilt: float                        # radians about the edge
     tip_angle: float                   # radians: the edge's estimated tipping angle
     axis: np.ndarray                   # world unit, along the edge: the fall is −tilt about it
+    drop: float                        # m of its lowest point above the table (0: touching)
 
     def fall_clears_the_hand(self, grasp_poses: np.ndarray,
                              max_closing_deg: float = 35.0) -> np.ndarray:
@@ -92,12 +98,13 @@ def edge_tip_angles(rotation: np.ndarray, points: np.ndarray, com: np.ndarray,
 
 
 def tilted_poses(rotation: np.ndarray, height: float, points: np.ndarray, com: np.ndarray,
-                 config: TiltConfig | None = None) -> list[TiltedPose]:
+                 config: TiltConfig | None = None, drop: float = 0.0) -> list[TiltedPose]:
     """Leaned poses of the placement (``rotation``, origin at ``height``) that fall back
     onto it when let go: on each of its longest support edges (normals at least
     ``edge_spread_deg`` apart), tilted by each of ``tilts_deg`` that stays ``margin_deg``
-    below the edge's tipping angle, each lifted until its lowest point touches the table.
-    None when the placement's own support is narrower than ``min_support_tip_deg``."""
+    below the edge's tipping angle, each lifted until its lowest point is ``drop`` above
+    the table (0: touches it). None when the placement's own support is narrower than
+    ``min_support_tip_deg``."""
     config = config or TiltConfig()
     rotation = np.asarray(rotation, float)
     points = np.asarray(points, float)
@@ -128,6 +135,7 @@ def tilted_poses(rotation: np.ndarray, height: float, points: np.ndarray, com: n
             # Where the part overhangs its support, the overhang meets the table before
             # the edge does: it leans on that, further out, and falls back all the same.
             poses.append(TiltedPose(lean @ rotation,
-                                    float(moved_origin[2] - leaned[:, 2].min()),
-                                    float(tilt), tip_angle, axis / np.linalg.norm(axis)))
+                                    float(moved_origin[2] - leaned[:, 2].min()) + drop,
+                                    float(tilt), tip_angle, axis / np.linalg.norm(axis),
+                                    float(drop)))
     return poses
