@@ -205,8 +205,8 @@ class RegraspPlanner:
         #: so, :meth:`avoid`): never planned through again, like ``cannot_rest``.
         self.avoided: set[int] = set()
         self._nodes_of_type: dict[int, list[Node]] = {}
-        #: Per (goal type, dropped), its tilted releases that get nodes, with their stage
-        #: 1–2 masks; dropped: let go above the table (``TiltConfig.drop_heights``).
+        #: Per (goal type, drop), its tilted releases that get nodes, with their stage 1–2
+        #: masks; drop: the height above the table they are let go at (0: touching).
         self._tilted: dict[tuple[int, bool], list[tuple[TiltedPose, np.ndarray]]] = {}
         self._tilted_nodes_of_type: dict[tuple[int, bool], list[Node]] = {}
         self._evaluated: dict[int, np.ndarray] = {}
@@ -246,43 +246,40 @@ class RegraspPlanner:
         return variants + [(r, h, m) for shared, r, h, m in
                            scored[:self.config.kept_rolls - 1] if shared > 0]
 
-    def _tilted_variants(self, type_id: int, initial_mask: np.ndarray, dropped: bool = False
+    def _tilted_variants(self, type_id: int, initial_mask: np.ndarray, drop: float = 0.0
                          ) -> list[tuple[TiltedPose, np.ndarray]]:
-        """The type's tilted releases (:func:`tilted_poses`; with ``dropped``, those let
-        go at ``TiltConfig.drop_heights``, else touching the table) whose grasps pass
-        stages 1–2 where the type's own pose lets them not, the ``kept`` of them that add
-        most such grasps shared with the other types and the initial placement
-        (``initial_mask``, of the first plan that asks) first, the lower drop first among
-        equals: the ones that can link it."""
-        key = (type_id, dropped)
+        """The type's tilted releases (:func:`tilted_poses`) let go ``drop`` above the
+        table whose grasps pass stages 1–2 where the type's own pose lets them not, the
+        ``kept`` of them that add most such grasps shared with the other types and the
+        initial placement (``initial_mask``, of the first plan that asks) first: the ones
+        that can link it."""
+        key = (type_id, drop)
         if key not in self._tilted:
             found: list[tuple[TiltedPose, np.ndarray]] = []
             tilts = self.config.tilts
-            drops = tilts.drop_heights if dropped and tilts is not None else (0.0,)
             if tilts is not None and tilts.kept > 0:
                 placement_type = self.types[type_id]
                 elsewhere = np.logical_or.reduce(
                     [initial_mask] + [m for k, m in self.masks.items() if k != type_id])
                 scored = []
-                for pose in (pose for drop in drops for pose in tilted_poses(
-                        placement_type.rotation, placement_type.height, self.points,
-                        self.com, tilts, drop)):
+                for pose in tilted_poses(placement_type.rotation, placement_type.height,
+                                         self.points, self.com, tilts, drop):
                     mask = self._prefilter(pose.rotation, np.array([0.0, 0.0, pose.height]))
                     mask &= pose.fall_clears_the_hand(self._grasp_poses)
                     new = mask & ~self.masks[type_id]
                     scored.append((int(np.sum(new & elsewhere)), int(np.sum(new)), pose, mask))
-                scored.sort(key=lambda item: (-item[0], -item[1], item[2].drop))
+                scored.sort(key=lambda item: (-item[0], -item[1]))
                 found = [(pose, mask) for _, new, pose, mask in scored[:tilts.kept] if new]
             self._tilted[key] = found
         return self._tilted[key]
 
     def group_masks(self, initial_mask: np.ndarray, goal_type: int | None = None,
-                    dropped: bool = False) -> dict:
+                    drop: float = 0.0) -> dict:
         """Stage 1–2 masks of the initial pose and of each type; the goal's with its
-        tilted releases (``dropped``: those let go above the table)."""
+        tilted releases let go ``drop`` above the table."""
         masks = {INIT_GROUP: initial_mask, **self.masks}
         if goal_type is not None:
-            for _, mask in self._tilted_variants(goal_type, initial_mask, dropped):
+            for _, mask in self._tilted_variants(goal_type, initial_mask, drop):
                 masks[goal_type] = masks[goal_type] | mask
         return masks
 
@@ -296,11 +293,11 @@ class RegraspPlanner:
         return bool(angle <= np.deg2rad(self.config.type_tolerance_deg))
 
     def type_graph(self, initial_mask: np.ndarray, goal_type: int | None = None,
-                   dropped: bool = False) -> nx.Graph:
+                   drop: float = 0.0) -> nx.Graph:
         """Groups (the initial pose and each type) joined where a grasp passes both; the
         goal type's tilted releases count as the goal."""
         graph = nx.Graph()
-        masks = self.group_masks(initial_mask, goal_type, dropped)
+        masks = self.group_masks(initial_mask, goal_type, drop)
         graph.add_nodes_from(masks)
         for (a, ma), (b, mb) in itertools.combinations(masks.items(), 2):
             common = int(np.sum(ma & mb))
@@ -331,10 +328,11 @@ class RegraspPlanner:
                 for node in self._variant_nodes(type_id, rotation, height, mask, xy)]
         return self._nodes_of_type[type_id]
 
-    def _tilted_nodes(self, type_id: int, xy, dropped: bool = False) -> list[Node]:
-        """Nodes of the type's tilted releases (:meth:`_tilted_variants`, computed by then),
-        at the same positions and yaws as its own."""
-        key = (type_id, dropped)
+    def _tilted_nodes(self, type_id: int, xy, drop: float = 0.0) -> list[Node]:
+        """Nodes of the type's tilted releases let go ``drop`` above the table
+        (:meth:`_tilted_variants`, computed by then), at the same positions and yaws as
+        its own."""
+        key = (type_id, drop)
         if key not in self._tilted_nodes_of_type:
             rest = self.types[type_id].rotation
             nodes = []
@@ -370,7 +368,8 @@ class RegraspPlanner:
         Placements only, as the paper plans; when they cannot reach the goal, tilted
         releases into the goal type too (:mod:`stableplace.regrasp.tilts`, unless
         ``PlannerConfig.tilts`` is None): leaned on the table first, then, when those do
-        not link it either, let go leaned a little above it (``drop_heights``).
+        not link it either, let go leaned above it, the lowest of ``drop_heights`` first:
+        the less energy the fall has, the less it can roll on past the goal's face.
         ``one_step`` always says whether one plain pick-and-place would do: a task it
         cannot do is a constrained one."""
         if goal_type not in self.types:
@@ -393,33 +392,30 @@ class RegraspPlanner:
             if self.config.tilts is None or self.config.tilts.kept <= 0:
                 raise
             plain = error
-        try:
-            return self._search(initial, initial_mask, goal_type, max_steps, tilted=True)
-        except PlanningError as error:
-            if not self.config.tilts.drop_heights:
-                raise PlanningError(f"{plain}; with tilted releases into it: {error}") \
-                    from None
-        try:
-            return self._search(initial, initial_mask, goal_type, max_steps, tilted=True,
-                                dropped=True)
-        except PlanningError as error:
-            raise PlanningError(f"{plain}; with tilted releases into it, touching the "
-                                f"table or let go above it: {error}") from None
+        drops = (0.0,) + tuple(sorted(d for d in self.config.tilts.drop_heights if d > 0))
+        for drop in drops:
+            try:
+                return self._search(initial, initial_mask, goal_type, max_steps,
+                                    tilted=True, drop=drop)
+            except PlanningError as error:
+                last = error
+        how = "" if len(drops) == 1 else ", touching the table or let go above it"
+        raise PlanningError(f"{plain}; with tilted releases into it{how}: {last}")
 
     def _search(self, initial: Node, initial_mask: np.ndarray, goal_type: int,
-                max_steps: int, tilted: bool, dropped: bool = False) -> Plan:
+                max_steps: int, tilted: bool, drop: float = 0.0) -> Plan:
         """Along the shortest type sequences, shortest first (:meth:`plan`); with
-        ``tilted``, the goal type's tilted releases count as the goal (``dropped``: those
-        let go above the table)."""
+        ``tilted``, the goal type's tilted releases let go ``drop`` above the table count
+        as the goal."""
         rotation, position = initial.rotation, initial.position
         goal_tilts = goal_type if tilted else None
-        groups = self.type_graph(initial_mask, goal_tilts, dropped)
+        groups = self.type_graph(initial_mask, goal_tilts, drop)
         groups.remove_nodes_from((self.cannot_rest | self.avoided) - {goal_type})
         direct = groups.has_edge(INIT_GROUP, goal_type)
         one_step = {"possible": False, "reason": "no plan through placements alone"
                     if tilted else "no grasp candidate is steep enough and clear of the "
                     "table in both the initial and the goal placements"}
-        masks = self.group_masks(initial_mask, goal_tilts, dropped)
+        masks = self.group_masks(initial_mask, goal_tilts, drop)
         last_error = PlanningError(
             f"no sequence of placement types links the initial placement to goal type "
             f"{goal_type} (no grasp passes the geometric checks in two consecutive ones)")
@@ -438,7 +434,7 @@ class RegraspPlanner:
                 xy = (position + rotation @ self.centre)[:2]
                 nodes = self._nodes(group, xy)
                 if group == goal_tilts:
-                    nodes = nodes + self._tilted_nodes(group, xy, dropped)
+                    nodes = nodes + self._tilted_nodes(group, xy, drop)
                 for node in nodes:
                     self._evaluate(node, worth & masks[group])
             if not tilted and direct and path == [INIT_GROUP, goal_type]:
