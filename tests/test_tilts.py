@@ -50,6 +50,19 @@ def test_tilted_poses_lean_on_an_edge_below_its_tipping_angle_touching_the_table
         assert spread[1] / np.sqrt(len(low)) < 1e-3
 
 
+def test_a_release_above_the_table_is_the_touching_lean_lifted_by_the_drop():
+    points = box_cloud(PLATE)
+    com = com_estimate(points)
+    touching = tilted_poses(np.eye(3), PLATE[2] / 2, points, com)
+    dropped = tilted_poses(np.eye(3), PLATE[2] / 2, points, com, drop=0.02)
+    assert len(dropped) == len(touching) > 0
+    for low, high in zip(touching, dropped):
+        assert np.allclose(low.rotation, high.rotation) and high.tilt == low.tilt
+        assert low.drop == 0.0 and high.drop == 0.02
+        world = points @ high.rotation.T + [0.0, 0.0, high.height]
+        assert abs(world[:, 2].min() - 0.02) < 1e-9
+
+
 def test_a_placement_on_a_narrow_face_has_no_tilted_release():
     """Standing on its 10 × 60 mm side (tips at atan(5 / 20) = 14° < 15°), the plate would
     land with the energy of a fall on a face it rolls off."""
@@ -61,14 +74,16 @@ def test_a_placement_on_a_narrow_face_has_no_tilted_release():
     assert tilted_poses(side, height, points, com_estimate(points)) == []
 
 
-@pytest.mark.parametrize("beyond", [False, True])
-def test_a_plate_let_go_leaned_falls_back_below_the_tipping_angle_and_over_beyond(beyond):
+@pytest.mark.parametrize("beyond,drop", [(False, 0.0), (True, 0.0),
+                                         (False, max(TiltConfig().drop_heights))])
+def test_a_plate_let_go_leaned_falls_back_below_the_tipping_angle_and_over_beyond(beyond, drop):
     """The promise of a tilted release, in PyBullet: let go at the largest lean kept on
-    a long edge, the plate falls back onto its face; leaned 10° past that edge's tipping
-    angle instead, it falls over onto its side."""
+    a long edge, touching the table or from the highest drop above it, the plate falls
+    back onto its face; leaned 10° past that edge's tipping angle instead, it falls over
+    onto its side."""
     points = box_cloud(PLATE)
     com = com_estimate(points)
-    poses = [p for p in tilted_poses(np.eye(3), PLATE[2] / 2, points, com)
+    poses = [p for p in tilted_poses(np.eye(3), PLATE[2] / 2, points, com, drop=drop)
              if abs(p.tip_angle - np.arctan2(0.02, 0.005)) < np.deg2rad(2)]
     pose = max(poses, key=lambda p: p.tilt)
     rotation, height = pose.rotation, pose.height
@@ -102,7 +117,8 @@ def _graph(nodes, edges):
     graph = ManipulationGraph(scene=None, grasps=[])
     for node in nodes:
         graph.nodes[node.id] = node
-        graph.graph.add_node(node.id, type=node.type, tilted=node.tilted)
+        graph.graph.add_node(node.id, type=node.type, tilted=node.tilted,
+                             release=node.release)
     graph.graph.add_edges_from(edges, grasps=[0])
     return graph
 
@@ -126,6 +142,22 @@ def test_a_tilted_release_only_ends_a_plan_and_only_when_asked():
     only_tilted = _graph([node(INITIAL, 0), node(5, 2, tilted=True)], [(INITIAL, 5)])
     with pytest.raises(PlanningError, match="no feasible grasp in any placement"):
         only_tilted.shortest_path(2)
+
+
+def test_an_avoided_tilted_release_is_not_planned_with_again():
+    """Two tilted releases of the goal type one step away (releases 0 and 1); the part
+    fell elsewhere from release 0 often enough (``avoid_releases``): the plan takes 1, and
+    with both avoided, the plain two steps."""
+    def node(node_id, type_id, release=-1):
+        return Node(node_id, type_id, np.eye(3), np.zeros(3), feasible={0: None},
+                    settles_to=np.eye(3) if release >= 0 else None, release=release)
+    nodes = [node(INITIAL, 0), node(1, 2, release=0), node(2, 2, release=1), node(3, 1),
+             node(4, 2)]
+    graph = _graph(nodes, [(INITIAL, 1), (INITIAL, 2), (INITIAL, 3), (3, 4)])
+    assert graph.shortest_path(2, tilted=True) == [INITIAL, 1]
+    assert graph.shortest_path(2, tilted=True, avoid_releases=frozenset({0})) == [INITIAL, 2]
+    assert graph.shortest_path(2, tilted=True,
+                               avoid_releases=frozenset({0, 1})) == [INITIAL, 3, 4]
 
 
 def test_the_fall_clears_a_hand_whose_pads_straddle_it():

@@ -44,6 +44,8 @@ class Node:
     settles_to: np.ndarray | None = None
     tilt: float = 0.0                 # radians about the edge (0: a plain placement)
     drop: float = 0.0                 # m above the table its lowest point is let go at
+    #: The tilted pose it is one yaw and position of (the planner's id; −1: none).
+    release: int = -1
 
     @property
     def tilted(self) -> bool:
@@ -119,7 +121,7 @@ class ManipulationGraph:
         else:
             node.feasible, node.report = report.solutions, report.summary()
         self.nodes[node.id] = node
-        self.graph.add_node(node.id, type=node.type, tilted=node.tilted)
+        self.graph.add_node(node.id, type=node.type, tilted=node.tilted, release=node.release)
         for other in self.nodes.values():
             if other.id == node.id:
                 continue
@@ -141,7 +143,8 @@ class ManipulationGraph:
 
     def shortest_path(self, goal_type: int, start: int = INITIAL,
                       quality: dict[int, float] | None = None,
-                      avoid_types: frozenset = frozenset(), tilted: bool = False) -> list[int]:
+                      avoid_types: frozenset = frozenset(), tilted: bool = False,
+                      avoid_releases: frozenset = frozenset()) -> list[int]:
         """Fewest steps from ``start`` to a goal-type node; raises :class:`PlanningError`
         saying why there is none.
 
@@ -153,12 +156,14 @@ class ManipulationGraph:
         path stays below one step for paths of up to 6 steps, so fewer steps always win.
         Nodes of ``avoid_types`` (but the start and the goal type's) are left out, and so
         are tilted releases, but, with ``tilted``, the goal type's: the part would not stay
-        where a next step picks it."""
+        where a next step picks it; of those, the ones of ``avoid_releases``
+        (:attr:`Node.release`) are left out too."""
         avoid = set(avoid_types) - {goal_type}
 
         def usable(data) -> bool:
             if data.get("tilted"):
-                return tilted and data["type"] == goal_type
+                return tilted and data["type"] == goal_type \
+                    and data["release"] not in avoid_releases
             return data["type"] not in avoid
         graph = self.graph.subgraph(n for n, data in self.graph.nodes(data=True)
                                     if n == start or usable(data))

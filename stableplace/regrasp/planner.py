@@ -204,11 +204,14 @@ class RegraspPlanner:
         #: Types the part kept tipping out of when placed in them (the closed loop says
         #: so, :meth:`avoid`): never planned through again, like ``cannot_rest``.
         self.avoided: set[int] = set()
+        #: Tilted releases (:attr:`Node.release`) the part fell elsewhere from, as often.
+        self.avoided_releases: set[int] = set()
         self._nodes_of_type: dict[int, list[Node]] = {}
         #: Per (goal type, drop), its tilted releases that get nodes, with their stage 1–2
         #: masks; drop: the height above the table they are let go at (0: touching).
-        self._tilted: dict[tuple[int, bool], list[tuple[TiltedPose, np.ndarray]]] = {}
-        self._tilted_nodes_of_type: dict[tuple[int, bool], list[Node]] = {}
+        self._tilted: dict[tuple[int, float], list[tuple[TiltedPose, np.ndarray]]] = {}
+        self._tilted_nodes_of_type: dict[tuple[int, float], list[Node]] = {}
+        self._next_release = 0                         # Node.release of the next pose
         self._evaluated: dict[int, np.ndarray] = {}
         self._next_id = INITIAL + 1
 
@@ -219,6 +222,11 @@ class RegraspPlanner:
         """Plan no more through ``type_id`` (the part tipped over when placed in it: its
         support is narrower than the cloud shows)."""
         self.avoided.add(type_id)
+
+    def avoid_release(self, release: int) -> None:
+        """Plan no more with the tilted release ``release`` (:attr:`Node.release`): let
+        go there, the part kept falling elsewhere than onto the goal."""
+        self.avoided_releases.add(release)
 
     def _prefilter(self, rotation, position) -> np.ndarray:
         return prefilter(self.grasps, rotation, position, self.config.feasibility)[0]
@@ -337,10 +345,11 @@ class RegraspPlanner:
             rest = self.types[type_id].rotation
             nodes = []
             for pose, mask in self._tilted.get(key, []):
+                release, self._next_release = self._next_release, self._next_release + 1
                 for node in self._variant_nodes(type_id, pose.rotation, pose.height, mask, xy):
                     # node.rotation = yaw · tilted; the fall undoes the tilt, not the yaw.
                     node.settles_to = node.rotation @ pose.rotation.T @ rest
-                    node.tilt, node.drop = pose.tilt, pose.drop
+                    node.tilt, node.drop, node.release = pose.tilt, pose.drop, release
                     nodes.append(node)
             self._tilted_nodes_of_type[key] = nodes
         return self._tilted_nodes_of_type[key]
@@ -447,6 +456,8 @@ class RegraspPlanner:
             try:
                 nodes = self.graph.shortest_path(goal_type, quality=self.quality,
                                                  avoid_types=frozenset(self.avoided),
+                                                 avoid_releases=frozenset(
+                                                     self.avoided_releases),
                                                  tilted=tilted)
             except PlanningError as error:
                 last_error = error

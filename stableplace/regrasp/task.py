@@ -80,6 +80,7 @@ class RegraspConfig:
     #: again (0: never avoided). Twice: one tip can be bad luck (`collar-test-0000` of the
     #: flip experiment tips off its side once, stays the second time and flips), and the
     #: acceptance T-nut's long side, which tips every time, still leaves 2 of the 6 steps.
+    #: A tilted release the part fell elsewhere from as often is not planned with again.
     avoid_after_tips: int = 2
     #: Complete the cloud with the unseen face it rests on (support.table_contact_points)
     #: before grasps are sampled.
@@ -287,6 +288,7 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         reason = ""
         steps = list(plan.steps)
         tips: dict[int, int] = {}         # placement type → times the part tipped out of it
+        falls: dict[int, int] = {}        # tilted release → times it fell elsewhere
         for index in range(config.max_executed_steps):
             rotation, position = scene.world.pose(body)
             if planner.in_type(rotation, goal):
@@ -317,6 +319,12 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 tips[step.place.type] = tips.get(step.place.type, 0) + 1
                 if 0 < config.avoid_after_tips <= tips[step.place.type]:
                     planner.avoid(step.place.type)
+            # A tilted release that let the part fall onto another face: as a type above.
+            if outcome.tipped and step.place.tilted and not planner.in_type(outcome.rotation,
+                                                                            goal):
+                falls[step.place.release] = falls.get(step.place.release, 0) + 1
+                if 0 < config.avoid_after_tips <= falls[step.place.release]:
+                    planner.avoid_release(step.place.release)
             if not _at_node(outcome, step.place, config):
                 # Off the planned node (tipped, or settled elsewhere): replan from where
                 # the tracker sees it. Close to it, the rest of the plan stays valid: its
