@@ -411,7 +411,8 @@ def train_command(
 PIECES_HELP = ("Concave parts as convex pieces in the simulator and in planning (the "
                "default; fingers may then go into a concavity), or as one convex hull.")
 TILTS_HELP = ("When no plan through placements reaches the goal type, let the part go "
-              "leaned on an edge of it, to fall onto it (the default), or do not.")
+              "leaned on an edge of it, touching the table or a little above it, to fall "
+              "onto it (the default), or do not.")
 
 
 @app.command("regrasp")

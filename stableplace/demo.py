@@ -159,7 +159,9 @@ def regrasp_section(report, obj, result: dict, images: Path) -> None:
                 image = frames.render(node["object_rotation"], node["object_position"],
                                       node["joints"]["q_grasp"], width,
                                       images / f"step{index}_{phase}.png")
-                tilted = f", let go leaned {node['tilt_deg']:.0f}° to fall onto it" \
+                above = f" {node['drop_m'] * 100:.1f} cm above the table" \
+                    if node.get("drop_m") else ""
+                tilted = f", let go leaned {node['tilt_deg']:.0f}°{above} to fall onto it" \
                     if phase == "place" and node.get("tilt_deg") else ""
                 section.figure(image, f"step {index}: {phase} in type {node['type']}{tilted}")
         if "final" in result:

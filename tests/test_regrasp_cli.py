@@ -141,9 +141,14 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
                {"success": True, "ended_by_tip": False, "steps": 2, "time": 1.0, "reason": ""},
                {"success": True, "ended_by_tip": False, "tilted_release": True, "steps": 1,
                 "time": 1.0, "reason": ""},
+               {"success": True, "ended_by_tip": False, "tilted_release": True,
+                "dropped_release": True, "steps": 1, "time": 1.0, "reason": "",
+                "unchecked_transits": 1},
                {"success": False, "ended_by_tip": True, "steps": 6, "time": 1.0,
-                "reason": "tipped"},
+                "reason": "tipped", "unchecked_transits": 2},
                {"success": None, "steps": 0, "reason": "every draw was solvable in one step"}]
     summary = summarize(records)
     assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"],
-            summary["successes_by_tilted_release"]) == (4, 3, 1, 1)
+            summary["successes_by_tilted_release"],
+            summary["successes_by_dropped_release"]) == (5, 4, 1, 2, 1)
+    assert summary["unchecked_transits"] == 3

@@ -102,6 +102,12 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
                           # the goal reached by a tilted release (regrasp.tilts): planned
                           tilted_release=bool(result.get("executed"))
                           and result["executed"][-1]["place"]["tilt_deg"] > 0,
+                          # ... let go above the table (regrasp.tilts drop_heights)
+                          dropped_release=bool(result.get("executed"))
+                          and result["executed"][-1]["place"]["drop_m"] > 0,
+                          # transits that found no checked way and went via HOME blind
+                          unchecked_transits=sum(e["outcome"]["unchecked_transits"]
+                                                 for e in result.get("executed", [])),
                           planned_steps=len(result["plan"]["steps"]) if result.get("plan")
                           else None,
                           time=round(time.perf_counter() - start, 2),
@@ -120,6 +126,8 @@ def summarize(records: list[dict]) -> dict:
     return {"tasks": len(counted), "successes": len(done),
             "successes_ended_by_tip": sum(bool(r.get("ended_by_tip")) for r in done),
             "successes_by_tilted_release": sum(bool(r.get("tilted_release")) for r in done),
+            "successes_by_dropped_release": sum(bool(r.get("dropped_release")) for r in done),
+            "unchecked_transits": sum(r.get("unchecked_transits", 0) for r in counted),
             "success_rate": round(len(done) / len(counted), 4) if counted else None,
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
             "mean_time_s": round(float(np.mean([r["time"] for r in counted])), 2)
