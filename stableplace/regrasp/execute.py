@@ -10,8 +10,9 @@ One step:
   would hit the table);
 * place: above the place pose, re-aim the hand from the measured in-hand pose until the
   part hangs within 0.5° of its target; descend slowly, straight down, until the object
-  (or the hand) touches the table; open the fingers slowly; back out along the approach,
-  rise, wait until the object rests.
+  (or the hand) touches the table (a tilted release planned above the table: down to its
+  pose); open the fingers slowly; back out along the approach, rise, wait until the
+  object rests.
 
 Why contact-guided placing: intermediate placements of small parts can be narrow (a T-nut on
 its long side stands on a 4.6 mm face with its centre of mass 0.7 mm inside the edge, 3.3°
@@ -475,7 +476,7 @@ class Executor:
         target = pose_matrix(step.place.rotation, step.place.position) if step.place.tilted \
             else self._leaned(step.place.rotation, step.place.position)
         # A release planned above the table goes down to its pose, not on until contact.
-        dropped = step.place.drop
+        drop = step.place.drop
         q_above = q_below = None
         for attempt in range(1 + config.realign_passes):
             if config.track_in_hand:
@@ -490,7 +491,7 @@ class Executor:
             else:
                 tcp_target = target @ grasp.pose
             rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
-            ends = self._descent_ends(rotation, position, q, search=dropped == 0)
+            ends = self._descent_ends(rotation, position, q, search=drop == 0)
             if ends is None:
                 if q_above is not None:
                     break               # keep the last reachable aim
@@ -499,7 +500,7 @@ class Executor:
                     # reach: fall back to the planned TCP pose (it was checked by IK).
                     tcp_target = target @ grasp.pose
                     ends = self._descent_ends(tcp_target[:3, :3], tcp_target[:3, 3], q,
-                                              search=dropped == 0)
+                                              search=drop == 0)
                 if ends is None:
                     return "IK failed for the place descent"
             if q_above is not None and np.max(np.abs(ends[0] - self.scene.arm())) \
@@ -520,11 +521,11 @@ class Executor:
         span = config.descent_start + depth
         stopped = self.move(q_below, duration=span / config.cartesian_speed,
                             stop=self._touching)
-        if dropped > 0:
+        if drop > 0:
             note("above the table")
         else:
             note("touched" if self._object_touches_table() else "hand touched")
-        if not stopped and dropped == 0:
+        if not stopped and drop == 0:
             return "the object never touched the table while being placed"
         # Open slowly: a sudden opening kicks a narrow part over. A tilted release opens
         # fully: the part turns as it falls, and other parts of it swing past the pads.
