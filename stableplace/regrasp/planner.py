@@ -303,7 +303,7 @@ class RegraspPlanner:
     def type_graph(self, initial_mask: np.ndarray, goal_type: int | None = None,
                    drop: float = 0.0) -> nx.Graph:
         """Groups (the initial pose and each type) joined where a grasp passes both; the
-        goal type's tilted releases count as the goal."""
+        goal type's tilted releases (let go ``drop`` above the table) count as the goal."""
         graph = nx.Graph()
         masks = self.group_masks(initial_mask, goal_type, drop)
         graph.add_nodes_from(masks)
