@@ -593,3 +593,21 @@ def test_a_part_rests_on_the_table_only_when_no_finger_holds_it():
         assert not executor.part_rests_on_table()
         executor.move(q_up)
         assert not executor.part_rests_on_table()
+
+
+def test_a_release_above_the_table_descends_to_its_pose_and_a_placement_below_it():
+    """``Executor._descent_ends``: a placement's descent searches for contact down to
+    ``descent_limit`` below the planned pose; a tilted release planned above the table
+    (``search=False``) ends at the planned pose, where the part is to be let go."""
+    with box_under_the_open_hand() as (scene, body, executor, q, _):
+        down, target = np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.06])
+        for search, depth in ((True, executor.config.descent_limit), (False, 0.0)):
+            ends = executor._descent_ends(down, target, q, search=search)
+            assert ends is not None
+            q_above, q_below, reached = ends
+            assert reached == depth
+            scene.set_arm(q_above)
+            assert abs(scene.tcp_pose()[1][2] - (target[2] + executor.config.descent_start)) \
+                < 1e-3
+            scene.set_arm(q_below)
+            assert np.linalg.norm(scene.tcp_pose()[1] - (target - [0.0, 0.0, depth])) < 1e-3
