@@ -15,6 +15,9 @@ falls onto the goal's face somewhere near the place, which is all a goal asks; i
 intermediate placement the next pick would need the pose it fell to. The fall is a
 placement that "tips" by design: the executor measures it against the placement it
 falls to, not the leaned pose (:attr:`stableplace.regrasp.graph.Node.settles_to`).
+When no lean touching the table links the goal, the same leans are let go a little
+above it (``TiltConfig.drop_heights``): a small part's touching lean puts the fingers
+below the table's surface.
 
 All poses are object frame → world (z up, table z = 0).
 """
@@ -46,7 +49,8 @@ class TiltConfig:
     #: Heights (m) of the part's lowest point above the table at which it is let go
     #: when no lean touching the table links the goal: a small part's lean puts the
     #: hand below the table, and from a little higher it falls onto its edge and over
-    #: onto the face all the same (the clamps of the catalog, 50 × 50 × 8.5 mm).
+    #: onto the face all the same (`clamp-test-0000`, 70 × 17 × 8.6 mm). Tried one
+    #: height at a time, the lowest first (:meth:`RegraspPlanner.plan`).
     drop_heights: tuple = (0.015, 0.03)
 
 
