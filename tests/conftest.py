@@ -1,11 +1,20 @@
 """Shared fixtures: simple solids with known placement types, dropped once per session."""
 
+import os
+
 import numpy as np
 import pytest
 import trimesh
 
 from stableplace.objects.rigid import RigidObject, prepare_mesh
 from stableplace.sim.drops import drop_object
+
+
+def pytest_configure(config):
+    """Under pytest-xdist every worker has one core: torch's own threads would fight it."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+        torch.set_num_threads(1)
 
 
 def solid(name: str, mesh: trimesh.Trimesh) -> RigidObject:
