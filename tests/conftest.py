@@ -10,6 +10,18 @@ from stableplace.objects.rigid import RigidObject, prepare_mesh
 from stableplace.sim.drops import drop_object
 
 
+# Files by their share of the suite's time (`pytest --durations=0`), heaviest first:
+# pytest-xdist hands out whole files in collection order, and a heavy file left for the
+# end would keep one worker busy while the other idles.
+HEAVIEST_FIRST = ("test_regrasp.py", "test_dataset.py", "test_regrasp_cli.py",
+                  "test_parallel.py", "test_training.py", "test_demo.py", "test_predict.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: k for k, name in enumerate(HEAVIEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: file order kept
+
+
 def pytest_configure(config):
     """Under pytest-xdist every worker has one core: torch's own threads would fight it."""
     if os.environ.get("PYTEST_XDIST_WORKER"):

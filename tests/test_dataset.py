@@ -35,7 +35,7 @@ def h5_contents(path: Path) -> dict:
 def test_build_from_mesh_folder_and_info_json(mesh_folder, tmp_path):
     out = tmp_path / "ds"
     run_cli("dataset", "build", "--meshes", mesh_folder, "--drops", 120, "--placements", 10,
-            "-o", out, "--quiet")
+            "--observations", 1, "-o", out, "--quiet")
     info = json.loads(run_cli("dataset", "info", out, "--json").stdout)
     by_name = {o["name"]: o for o in info["objects"]}
     assert set(by_name) == {"blocks/brick", "blocks/tile", "rods/rod", "rods/hexdisc"}
@@ -56,7 +56,8 @@ def test_build_from_mesh_folder_and_info_json(mesh_folder, tmp_path):
 def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
     for name in ("a", "b"):
         run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
-                "--placements", 6, "--seed", 3, "-o", tmp_path / name, "--quiet",
+                "--placements", 6, "--observations", 1, "--seed", 3, "-o", tmp_path / name,
+                "--quiet",
                 "--workers", 1 if name == "a" else 2)
     files_a, files_b = object_files(tmp_path / "a"), object_files(tmp_path / "b")
     assert [f.name for f in files_a] == [f.name for f in files_b] and files_a
@@ -67,7 +68,8 @@ def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
             assert np.array_equal(a[key], b[key]), key
     # A different seed gives different drops.
     run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
-            "--placements", 6, "--seed", 4, "-o", tmp_path / "c", "--quiet")
+            "--placements", 6, "--observations", 1, "--seed", 4, "-o", tmp_path / "c",
+            "--quiet")
     c = h5_contents(object_files(tmp_path / "c")[0])
     assert not np.array_equal(c["drops/stable_quat"],
                               h5_contents(files_a[0])["drops/stable_quat"])
@@ -94,7 +96,7 @@ def test_a_second_build_into_a_folder_keeps_the_first_listed(mesh_folder, tmp_pa
     out = tmp_path / "ds"
     for folder in ("rods", "blocks"):
         run_cli("dataset", "build", "--meshes", mesh_folder / folder, "--drops", 30,
-                "--placements", 4, "-o", out, "--quiet")
+                "--placements", 4, "--observations", 1, "-o", out, "--quiet")
     listed = [o["name"] for o in json.loads((out / "manifest.json").read_text())["objects"]]
     assert sorted(listed) == ["blocks/brick", "blocks/tile", "rods/hexdisc", "rods/rod"]
     assert len(listed) == len(object_files(out))
