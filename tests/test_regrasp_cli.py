@@ -152,3 +152,25 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
             summary["successes_by_tilted_release"],
             summary["successes_by_dropped_release"]) == (5, 4, 1, 2, 1)
     assert summary["unchecked_transits"] == 3
+
+
+def test_a_task_record_reads_how_the_last_executed_step_ended():
+    from stableplace.regrasp.experiment import task_outcome
+
+    def step(tipped, tilt_deg, drop_m, unchecked):
+        return {"outcome": {"tipped": tipped, "unchecked_transits": unchecked},
+                "place": {"tilt_deg": tilt_deg, "drop_m": drop_m}}
+    result = {"success": True, "steps": 2, "plan": {"steps": [{}, {}]}, "timings": {},
+              "executed": [step(True, 0.0, 0.0, 1), step(False, 20.0, 0.015, 2)]}
+    record = task_outcome(result)
+    assert (record["ended_by_tip"], record["tilted_release"], record["dropped_release"]) \
+        == (False, True, True)
+    assert record["unchecked_transits"] == 3 and record["planned_steps"] == 2
+    result["executed"] = [step(True, 0.0, 0.0, 0)]
+    record = task_outcome(result)
+    assert (record["ended_by_tip"], record["tilted_release"], record["dropped_release"]) \
+        == (True, False, False)
+    # No plan, nothing executed: a type-level failure.
+    record = task_outcome({"success": False, "reason": "no sequence", "timings": {}})
+    assert record["success"] is False and record["planned_steps"] is None
+    assert not (record["ended_by_tip"] or record["tilted_release"] or record["steps"])

@@ -92,32 +92,34 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
             if result.get("one_step") and result["one_step"]["possible"]:
                 record["unconstrained_draws"] += 1
                 continue
-            record.update(success=bool(result.get("success")), reason=result.get("reason", ""),
-                          steps=result.get("steps", 0), types=len(types),
-                          tipped_placements=result.get("tipped_placements", 0),
-                          knocked=result.get("knocked", 0),
-                          # the goal reached by a placement that tipped over into it: luck
-                          ended_by_tip=bool(result.get("executed"))
-                          and bool(result["executed"][-1]["outcome"]["tipped"]),
-                          # the goal reached by a tilted release (regrasp.tilts): planned
-                          tilted_release=bool(result.get("executed"))
-                          and result["executed"][-1]["place"]["tilt_deg"] > 0,
-                          # ... let go above the table (regrasp.tilts drop_heights)
-                          dropped_release=bool(result.get("executed"))
-                          and result["executed"][-1]["place"]["drop_m"] > 0,
-                          # transits that found no checked way and went via HOME blind
-                          unchecked_transits=sum(e["outcome"]["unchecked_transits"]
-                                                 for e in result.get("executed", [])),
-                          planned_steps=len(result["plan"]["steps"]) if result.get("plan")
-                          else None,
-                          time=round(time.perf_counter() - start, 2),
-                          timings=result["timings"])
+            record.update(task_outcome(result), types=len(types),
+                          time=round(time.perf_counter() - start, 2))
             break
         else:
             record.update(success=None, reason="every draw was solvable in one step",
                           steps=0)
         results.append(record)
     return results
+
+
+def task_outcome(result: dict) -> dict:
+    """The fields of a task's record that say how :func:`run_regrasp` ended it."""
+    executed = result.get("executed", [])
+    last = executed[-1] if executed else None
+    return dict(success=bool(result.get("success")), reason=result.get("reason", ""),
+                steps=result.get("steps", 0),
+                tipped_placements=result.get("tipped_placements", 0),
+                knocked=result.get("knocked", 0),
+                # the goal reached by a placement that tipped over into it: luck
+                ended_by_tip=last is not None and bool(last["outcome"]["tipped"]),
+                # the goal reached by a tilted release (regrasp.tilts): planned
+                tilted_release=last is not None and last["place"]["tilt_deg"] > 0,
+                # ... let go above the table (regrasp.tilts drop_heights)
+                dropped_release=last is not None and last["place"]["drop_m"] > 0,
+                # transits that found no checked way and went via HOME blind
+                unchecked_transits=sum(e["outcome"]["unchecked_transits"] for e in executed),
+                planned_steps=len(result["plan"]["steps"]) if result.get("plan") else None,
+                timings=result["timings"])
 
 
 def summarize(records: list[dict]) -> dict:
