@@ -151,3 +151,24 @@ def test_a_part_simulated_as_pieces_leaves_its_inside_corner_free():
         with pytest.raises(ValueError, match="unknown collision shape"):
             world.add_object(obj, collision="mesh")
     assert abs(rest["hull"] - 0.015) < 0.001 and abs(rest["pieces"] - 0.015) < 0.001
+
+
+def _thinnest_width(vertices: np.ndarray) -> float:
+    """The hull's least width: its extent along the face normal that makes it smallest."""
+    import trimesh
+    hull = trimesh.convex.convex_hull(vertices)
+    return float(min(np.ptp(hull.vertices @ normal) for normal in hull.face_normals))
+
+
+def test_no_piece_of_a_square_nut_is_a_slab_a_finger_goes_through():
+    """The catalog's square nut (22 × 22 × 16 mm, its bore 11 mm): cuts at fractions of
+    a piece's extent had made four slabs 1 mm thick of it; none is under 3 mm now, and
+    the pieces' hulls still fit the nut within a quarter of its volume."""
+    from stableplace.geometry.convex_pieces import mesh_pieces
+    from stableplace.objects.catalog import make_part
+    mesh = make_part("square_nut", 0, "test").mesh
+    assert min(_thinnest_width(v) for v in mesh_pieces(mesh, min_thickness=0.0)) < 0.002
+    pieces = mesh_pieces(mesh)
+    assert min(_thinnest_width(v) for v in pieces) >= 0.003
+    volumes = [ConvexHull(p).volume for p in pieces]
+    assert mesh.volume <= sum(volumes) < 1.25 * mesh.volume

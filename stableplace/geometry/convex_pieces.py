@@ -90,14 +90,19 @@ def convex_pieces(points: np.ndarray, tolerance: float = 0.008, max_depth: int =
 
 
 def mesh_pieces(mesh, min_fill: float = 0.9, max_depth: int = 4,
-                fractions=(0.25, 0.375, 0.5, 0.625, 0.75)) -> list[np.ndarray]:
+                fractions=(0.25, 0.375, 0.5, 0.625, 0.75),
+                min_thickness: float = 0.003) -> list[np.ndarray]:
     """Vertices of convex-enough pieces of a watertight mesh (each (N_i, 3)): the mesh
     cut exactly by planes (manifold3d) until each piece fills at least ``min_fill`` of
     its convex hull, or ``max_depth`` cuts. Each cut is the one, across a principal axis
     or a frame axis of the piece at one of the ``fractions`` of its extent, whose two
     halves' hulls have the least total volume. The pieces' hulls are a collision model
     of a concave part that a simulator of convex shapes can use (the one hull fills the
-    part's concavities)."""
+    part's concavities).
+
+    No cut leaves a half thinner than ``min_thickness`` (m) across its plane: a finger
+    pressed on a slab of 1 mm (the cuts had made four of a square nut) goes through it in
+    Bullet, and the part then hangs on that finger when the hand opens."""
     import manifold3d
     root = manifold3d.Manifold(mesh=manifold3d.Mesh(
         vert_properties=np.asarray(mesh.vertices, dtype=np.float32),
@@ -118,6 +123,8 @@ def mesh_pieces(mesh, min_fill: float = 0.9, max_depth: int = 4,
             offset = vertices @ axis
             for fraction in fractions:
                 plane = offset.min() + fraction * (offset.max() - offset.min())
+                if min(plane - offset.min(), offset.max() - plane) < min_thickness:
+                    continue
                 halves = piece.split_by_plane(tuple(map(float, axis)), float(plane))
                 if any(h.is_empty() or h.volume() <= 0 for h in halves):
                     continue
