@@ -6,7 +6,8 @@ import pybullet
 import pytest
 from scipy.spatial import ConvexHull
 
-from stableplace.geometry.convex_pieces import convex_pieces, hull_misfit
+from stableplace.geometry.convex_pieces import convex_pieces, hull_misfit, mesh_pieces
+from stableplace.objects.catalog import make_part
 from stableplace.regrasp.scene import Scene
 
 
@@ -115,7 +116,6 @@ def _l_solid():
 
 
 def test_mesh_pieces_of_an_l_are_two_bars():
-    from stableplace.geometry.convex_pieces import mesh_pieces
     mesh = _l_solid()
     pieces = mesh_pieces(mesh)
     assert len(pieces) == 2
@@ -155,17 +155,14 @@ def test_a_part_simulated_as_pieces_leaves_its_inside_corner_free():
 
 def _thinnest_width(vertices: np.ndarray) -> float:
     """The hull's least width: its extent along the face normal that makes it smallest."""
-    import trimesh
-    hull = trimesh.convex.convex_hull(vertices)
-    return float(min(np.ptp(hull.vertices @ normal) for normal in hull.face_normals))
+    normals = ConvexHull(vertices).equations[:, :3]
+    return float(np.ptp(vertices @ normals.T, axis=0).min())
 
 
 def test_no_piece_of_a_square_nut_is_a_slab_a_finger_goes_through():
     """The catalog's square nut (22 × 22 × 16 mm, its bore 11 mm): cuts at fractions of
     a piece's extent had made four slabs 1 mm thick of it; none is under 3 mm now, and
     the pieces' hulls still fit the nut within a quarter of its volume."""
-    from stableplace.geometry.convex_pieces import mesh_pieces
-    from stableplace.objects.catalog import make_part
     mesh = make_part("square_nut", 0, "test").mesh
     assert min(_thinnest_width(v) for v in mesh_pieces(mesh, min_thickness=0.0)) < 0.002
     pieces = mesh_pieces(mesh)
