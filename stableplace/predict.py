@@ -69,6 +69,10 @@ class PredictConfig:
     # (:func:`rescue_uncovered_hull_rests`; a threshold ≥ score_threshold: never).
     hull_rescue_threshold: float = 0.5
     hull_rescue_separation_deg: float = 15.0
+    # A kept or rescued placement whose nearest stable pose of the cloud's hull (within
+    # hull_agreement_deg) tips over at under this angle is dropped
+    # (:func:`rests_with_margin`; 0: off).
+    min_hull_tip_deg: float = 0.0
     seed: int = 0
 
 
@@ -234,6 +238,30 @@ def agrees_with_cloud_hull(placements: list[Placement], poses: list[HullPose],
     downs = np.stack([pose.down for pose in poses])
     cosine = np.stack([p.down for p in placements]) @ downs.T
     return cosine.max(axis=1) >= np.cos(np.deg2rad(max_deg))
+
+
+def rests_with_margin(placements: list[Placement], poses: list[HullPose], max_deg: float,
+                      min_tip_deg: float) -> np.ndarray:
+    """(P,) mask of placements whose nearest hull pose within ``max_deg`` tips over at
+    ``min_tip_deg`` or more (:attr:`HullPose.tip_angle`: the tilt about the nearest edge of
+    its face that takes the estimated centre of mass over it). Placements with no pose
+    that near, and every placement when there are no poses, pass: this judges margins,
+    not agreement (:func:`agrees_with_cloud_hull`).
+
+    A marginal rest is where the cloud's estimate and D are least to be trusted: a few
+    degrees of R's error or of the release turn it into a fall, and the hull's centroid
+    is only an estimate of the centre of mass.
+    """
+    if not poses or not placements or min_tip_deg <= 0:
+        return np.ones(len(placements), dtype=bool)
+    downs = np.stack([pose.down for pose in poses])
+    tips = np.array([pose.tip_angle for pose in poses])
+    cosine = np.stack([p.down for p in placements]) @ downs.T
+    nearest = cosine.argmax(axis=1)
+    near = cosine.max(axis=1) >= np.cos(np.deg2rad(max_deg))
+    # nan (a face of no area) compares False: such a pose gives no margin to judge by.
+    marginal = tips[nearest] < np.deg2rad(min_tip_deg)
+    return ~(near & marginal)
 
 
 def rescue_uncovered_hull_rests(kept: list[Placement], placements: list[Placement],
@@ -424,7 +452,16 @@ class Pipeline:
             # partial cloud's hull can lack the face a part rests on).
             if agree.any():
                 kept = [p for p, ok in zip(kept, agree) if ok]
-        kept += rescue_uncovered_hull_rests(kept, placements, self.config.hull_rescue_threshold,
+            steady = rests_with_margin(kept, poses, self.config.hull_agreement_deg,
+                                       self.config.min_hull_tip_deg)
+            if steady.any():     # a veto again, never the last word
+                kept = [p for p, ok in zip(kept, steady) if ok]
+        candidates = placements
+        if poses:
+            steady = rests_with_margin(placements, poses, self.config.hull_agreement_deg,
+                                       self.config.min_hull_tip_deg)
+            candidates = [p for p, ok in zip(placements, steady) if ok]
+        kept += rescue_uncovered_hull_rests(kept, candidates, self.config.hull_rescue_threshold,
                                             self.config.score_threshold,
                                             self.config.hull_rescue_separation_deg)
         kept_ids = {id(p) for p in kept}

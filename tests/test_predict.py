@@ -380,6 +380,54 @@ def test_rescue_keeps_doubted_hull_rests_that_no_kept_placement_covers():
                                                                             uncovered]
 
 
+def test_placements_near_a_marginal_hull_rest_are_dropped_and_the_rest_pass():
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.geometry.stable_poses import HullPose
+    from stableplace.predict import Placement, rests_with_margin
+
+    def rotation(degrees):
+        return Rotation.from_rotvec(np.deg2rad([degrees, 0, 0])).as_matrix()
+
+    def pose(degrees, tip_deg):
+        return HullPose(rotation(degrees), np.zeros(3), 0.5, np.eye(3), np.deg2rad(tip_deg))
+
+    def placement(degrees):
+        return Placement(rotation(degrees), np.zeros(3), 0.99, -1, rotation(degrees))
+
+    poses = [pose(0, 30.0), pose(90, 1.0), pose(180, float("nan"))]
+    near_steady, near_marginal, near_flat, far = (placement(4), placement(93),
+                                                  placement(178), placement(135))
+    candidates = [near_steady, near_marginal, near_flat, far]
+    assert rests_with_margin(candidates, poses, 10.0, 2.0).tolist() == [True, False, True,
+                                                                        True]
+    assert rests_with_margin(candidates, poses, 10.0, 0.0).all()       # off
+    assert rests_with_margin(candidates, [], 10.0, 2.0).all()          # no hull to judge by
+    assert not rests_with_margin(candidates, poses, 10.0, 45.0)[:2].any()
+
+
+def test_select_drops_marginal_rests_unless_nothing_else_is_kept(untrained, box_cloud):
+    """The box cloud (2 × 3 × 5 cm) standing on its 2 × 3 cm end tips at atan(1 / 2.5),
+    22°, lying on its 2 × 5 cm side at atan(1 / 1.5), 34°."""
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.predict import Placement
+
+    def placements(*degrees):
+        rotations = [Rotation.from_rotvec(np.deg2rad([d, 0, 0])).as_matrix() for d in degrees]
+        return [Placement(r, np.zeros(3), 0.99 - 0.01 * k, -1, r)
+                for k, r in enumerate(rotations)]
+
+    points, centroid = box_cloud.points, box_cloud.points.mean(axis=0)
+    strict = Pipeline(untrained, PredictConfig(min_hull_tip_deg=28.0))
+    kept = strict.select(placements(0, 90), centroid, points).placements
+    assert [round(p.score, 2) for p in kept] == [0.98]             # lying, not standing
+    assert len(Pipeline(untrained).select(placements(0, 90), centroid, points).placements) == 2
+    # Both marginal: the veto keeps D's placements rather than none.
+    stricter = Pipeline(untrained, PredictConfig(min_hull_tip_deg=40.0))
+    assert len(stricter.select(placements(0, 90), centroid, points).placements) == 2
+
+
 def test_noise_scale_sets_the_spread_of_the_generators_draws(untrained, box_cloud):
     """Scale 0 feeds G one noise vector K times (K equal outputs); scale 1 is the trained
     N(0, 1); the draws are the same numbers scaled, so a given seed explores along the

@@ -13,8 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from stableplace.errors import StableplaceError
+
+#: m: hull vertices this close to the lowest one form the face a hull pose rests on (the
+#: face is flat by construction; the band only absorbs rounding).
+HULL_FACE_BAND = 5e-4
 
 
 @dataclass(frozen=True)
@@ -26,11 +31,36 @@ class HullPose:
     position: np.ndarray
     probability: float
     hull_rotation: np.ndarray    # trimesh's rotation of the hull itself
+    #: radians the pose can tilt about the nearest edge of its face before the centre of
+    #: mass passes over it (:func:`resting_support`); small: a marginal rest
+    tip_angle: float = float("nan")
 
     @property
     def down(self) -> np.ndarray:
         """Gravity direction in the observation's frame."""
         return self.rotation.T @ np.array([0.0, 0.0, -1.0])
+
+
+def resting_support(points: np.ndarray, com: np.ndarray, band: float
+                    ) -> tuple[ConvexHull | None, np.ndarray, float]:
+    """The support polygon of world-frame ``points`` resting on their lowest level.
+
+    Returns the 2-D convex hull of the points within ``band`` of the lowest one (None when
+    they span no area), the signed distances from the centre of mass's projection to each
+    of its edges (positive inside; empty without a hull) and the height of the centre of
+    mass above that level. The tipping angle about an edge is atan(distance / height).
+    """
+    points = np.asarray(points, dtype=float)
+    lowest = points[:, 2].min()
+    low = points[points[:, 2] <= lowest + band]
+    height = max(1e-4, float(com[2] - lowest))
+    try:
+        hull = ConvexHull(low[:, :2])
+    except (QhullError, ValueError):
+        return None, np.zeros(0), height
+    # Each hull equation: n·p + d ≤ 0 inside, n the outward unit normal.
+    distances = -(hull.equations[:, :2] @ np.asarray(com)[:2] + hull.equations[:, 2])
+    return hull, distances, height
 
 
 def cloud_hull_and_com(points: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
@@ -69,8 +99,12 @@ def hull_poses(hull: trimesh.Trimesh, com: np.ndarray, centroid: np.ndarray,
         # World p → hull q = A p + b → placed R_T q + t_T; as R (p − c) + position:
         rotation = transform[:3, :3] @ a
         position = rotation @ centroid + transform[:3, :3] @ b + transform[:3, 3]
+        placed = hull.vertices @ transform[:3, :3].T + transform[:3, 3]
+        face, distances, height = resting_support(
+            placed, transform[:3, :3] @ np.asarray(com) + transform[:3, 3], HULL_FACE_BAND)
+        tip = float(np.arctan2(distances.min(), height)) if face is not None else float("nan")
         out.append(HullPose(rotation, position, float(probability),
-                            np.asarray(transform[:3, :3])))
+                            np.asarray(transform[:3, :3]), tip))
     out.sort(key=lambda pose: -pose.probability)
     return out
 

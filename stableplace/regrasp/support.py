@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from stableplace.geometry.stable_poses import resting_support
+
 
 #: Cloud points this close to the lowest one are the part's contact with the table.
 SUPPORT_BAND = 0.0012
@@ -63,19 +65,13 @@ def support_of(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     """Support polygon and tipping margin of the cloud ``points`` (object frame) placed
     with ``rotation`` (object → world); the xy position does not matter."""
     world = points @ np.asarray(rotation).T
-    low = world[world[:, 2] <= world[:, 2].min() + band]
-    com_world = np.asarray(rotation) @ com
-    height = max(1e-4, float(com_world[2] - world[:, 2].min()))
-    xy = low[:, :2]
-    try:
-        hull = ConvexHull(xy)
-    except (QhullError, ValueError):
+    hull, distances, height = resting_support(world, np.asarray(rotation) @ com, band)
+    if hull is None:
         return Support(0.0, 0.0, np.array([1.0, 0.0, 0.0]), 0.0)
-    # Each hull equation: n·p + d ≤ 0 inside, n the outward unit normal.
-    distances = -(hull.equations[:, :2] @ com_world[:2] + hull.equations[:, 2])
     nearest = int(np.argmin(distances))
     margin = float(distances[nearest])
     normal = np.array([*hull.equations[nearest, :2], 0.0])
+    xy = hull.points
     widths = [np.ptp(xy @ eq[:2]) for eq in hull.equations]
     return Support(margin, float(np.arctan2(margin, height)), normal, float(min(widths)))
 

@@ -41,6 +41,11 @@ REGRASP_RESCUE_THRESHOLD = 1.0
 #: 36 without (fifteenth session, docs/regrasp_experiments.md).
 REGRASP_BRIDGE_THRESHOLD = 0.5
 REGRASP_BRIDGES = True
+#: ``PredictConfig.min_hull_tip_deg`` for regrasping: off. The planner weighs margins
+#: itself (placement quality, tilted releases below the tipping angle, the closed loop
+#: after a tip), and the narrow intermediate placements a flip goes through, like a T-nut
+#: on its long side, are the marginal rests the filter would drop.
+REGRASP_MIN_HULL_TIP_DEG = 0.0
 
 
 #: Distinct orientations of G that reach R and D for regrasping (``predict``: 64, a CPU
@@ -55,14 +60,15 @@ REGRASP_SNAP_DEG = 8.0
 def regrasp_predict_config(noises: int, seed: int,
                            max_orientations: int = REGRASP_MAX_ORIENTATIONS,
                            bridges: bool = REGRASP_BRIDGES):
-    """The pipeline's settings with the regrasp side's de-duplication, orientation budget
-    and no rescue (or, with ``bridges``, the rescue that finds the bridge types); the demo
-    and :func:`placement_types` share it."""
+    """The pipeline's settings with the regrasp side's de-duplication, orientation budget,
+    no margin filter and no rescue (or, with ``bridges``, the rescue that finds the bridge
+    types); the demo and :func:`placement_types` share it."""
     from stableplace.predict import PredictConfig
     return PredictConfig(noises=noises, seed=seed, duplicate_deg=REGRASP_DUPLICATE_DEG,
                          hull_rescue_threshold=REGRASP_BRIDGE_THRESHOLD if bridges
                          else REGRASP_RESCUE_THRESHOLD,
-                         max_orientations=max_orientations)
+                         max_orientations=max_orientations,
+                         min_hull_tip_deg=REGRASP_MIN_HULL_TIP_DEG)
 
 
 @dataclass(frozen=True)
