@@ -71,8 +71,10 @@ class PredictConfig:
     hull_rescue_separation_deg: float = 15.0
     # A kept or rescued placement whose nearest stable pose of the cloud's hull (within
     # hull_agreement_deg) tips over at under this angle is dropped
-    # (:func:`rests_with_margin`; 0: off).
-    min_hull_tip_deg: float = 0.0
+    # (:func:`rests_with_margin`; 0: off). 2° chosen on 36 random objects and 36 catalog
+    # parts (docs/prediction.md): accuracy 86.6 → 91.8 % on the former, one rare type
+    # lost on the latter.
+    min_hull_tip_deg: float = 2.0
     seed: int = 0
 
 
