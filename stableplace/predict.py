@@ -446,23 +446,23 @@ class Pipeline:
         not given) and group them into types (with the input cloud ``points``, symmetric
         copies become one type)."""
         kept = [p for p in placements if p.score > self.config.score_threshold]
-        if points is not None and self.config.hull_agreement_deg > 0 and kept:
-            if poses is None:
-                poses = cloud_hull_poses(points, centroid)
+        judged = points is not None and self.config.hull_agreement_deg > 0
+        if judged and poses is None:
+            poses = cloud_hull_poses(points, centroid)
+        # The margin is that of the hull pose a placement agrees with: judged only with
+        # the agreement on.
+        steady = rests_with_margin(placements, poses if judged else [],
+                                   self.config.hull_agreement_deg, self.config.min_hull_tip_deg)
+        steady_ids = {id(p) for p, ok in zip(placements, steady) if ok}
+        if judged and kept:
             agree = agrees_with_cloud_hull(kept, poses, self.config.hull_agreement_deg)
             # A veto, never the last word: with none agreeing, D's placements stay (the
             # partial cloud's hull can lack the face a part rests on).
             if agree.any():
                 kept = [p for p, ok in zip(kept, agree) if ok]
-            steady = rests_with_margin(kept, poses, self.config.hull_agreement_deg,
-                                       self.config.min_hull_tip_deg)
-            if steady.any():     # a veto again, never the last word
-                kept = [p for p, ok in zip(kept, steady) if ok]
-        candidates = placements
-        if poses:
-            steady = rests_with_margin(placements, poses, self.config.hull_agreement_deg,
-                                       self.config.min_hull_tip_deg)
-            candidates = [p for p, ok in zip(placements, steady) if ok]
+            if any(id(p) in steady_ids for p in kept):     # a veto again, likewise
+                kept = [p for p in kept if id(p) in steady_ids]
+        candidates = [p for p in placements if id(p) in steady_ids]
         kept += rescue_uncovered_hull_rests(kept, candidates, self.config.hull_rescue_threshold,
                                             self.config.score_threshold,
                                             self.config.hull_rescue_separation_deg)
