@@ -27,8 +27,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
+from stableplace.geometry.stable_poses import resting_support
 from stableplace.regrasp.support import SUPPORT_BAND, lean_rotation, support_of
 
 
@@ -84,20 +84,14 @@ def edge_tip_angles(rotation: np.ndarray, points: np.ndarray, com: np.ndarray,
     ``rotation``: (length, outward xy normal, a point of the edge (xy), tipping angle in
     radians). The support is the convex hull of the points within ``band`` of the lowest."""
     world = np.asarray(points, float) @ np.asarray(rotation).T
-    floor = world[:, 2].min()
-    low = world[world[:, 2] <= floor + band, :2]
-    com_world = np.asarray(rotation) @ com
-    height = max(1e-4, float(com_world[2] - floor))
-    try:
-        hull = ConvexHull(low)
-    except (QhullError, ValueError):
+    hull, distances, height = resting_support(world, np.asarray(rotation) @ com, band)
+    if hull is None:
         return []
     edges = []
-    for simplex, equation in zip(hull.simplices, hull.equations):
-        a, b = low[simplex]
-        normal = equation[:2]
-        inside = -float(normal @ com_world[:2] + equation[2])
-        edges.append((float(np.linalg.norm(b - a)), normal, a, float(np.arctan2(inside, height))))
+    for simplex, equation, inside in zip(hull.simplices, hull.equations, distances):
+        a, b = hull.points[simplex]
+        edges.append((float(np.linalg.norm(b - a)), equation[:2], a,
+                      float(np.arctan2(inside, height))))
     return edges
 
 
