@@ -23,7 +23,7 @@ import torch
 
 from stableplace.geometry.rotations import gravity_direction
 from stableplace.objects.catalog import catalog_entries
-from stableplace.regrasp.experiment import draw_task, test_objects
+from stableplace.regrasp.experiment import draw_task, experiment_objects
 from stableplace.regrasp.placements import flip_type, oracle_types
 from stableplace.regrasp.planner import INIT_GROUP, RegraspPlanner
 from stableplace.regrasp.support import table_contact_points
@@ -38,7 +38,7 @@ def main() -> None:
     torch.set_num_threads(1)
     names = ",".join(f"{c}:{s}" for c, _, s in catalog_entries("test", args.per_category))
     reachable = total = 0
-    for obj in test_objects(names):
+    for obj in experiment_objects(names):
         rng = np.random.default_rng(0)
         _, points, rotation, _ = draw_task(obj, rng, 0.05, observe_seed=1)
         if not args.no_table_contact:
