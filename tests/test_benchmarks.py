@@ -12,7 +12,8 @@ BENCHMARKS = sorted((Path(__file__).resolve().parents[1] / "benchmarks").glob("b
 
 
 def test_benchmarks_are_found():
-    assert len(BENCHMARKS) >= 8
+    # An empty glob would leave the test below with no cases, passing silently.
+    assert "bench_type_graph" in [path.stem for path in BENCHMARKS]
 
 
 @pytest.mark.parametrize("path", BENCHMARKS, ids=lambda p: p.stem)
