@@ -20,4 +20,4 @@ def __getattr__(name):
         from stableplace.weights import load_pipeline
         return load_pipeline
     raise AttributeError(f"module 'stableplace' has no attribute {name!r}")
-__version__ = "0.1.0"
+from stableplace.version import __version__  # noqa: E402, F401

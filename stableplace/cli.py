@@ -158,7 +158,8 @@ def dataset_label_hull(
 def _label_candidates(data: Path, weights: Optional[Path], per_object: int, seed: int,
                       workers: int, executor: str, address: Optional[str], quiet: bool,
                       source: str) -> None:
-    from stableplace.dataset.refined import SOURCES, label_dataset
+    from stableplace.dataset.refined import SOURCES
+    from stableplace.labelling import label_dataset
     if min(per_object, workers) < 1:
         raise StableplaceError("--per-object and --workers must be positive")
     run_on = Executor(executor, workers, address)
@@ -226,7 +227,9 @@ def predict_command(
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
-    from stableplace.predict import Pipeline, PredictConfig, verify as verify_placements
+    from stableplace.geometry.pose import Pose
+    from stableplace.predict import Pipeline, PredictConfig
+    from stableplace.predict import verify as verify_placements
     from stableplace.weights import load_pipeline
     obj = rotation_in = position_in = None
     if source.suffix.lower() in CLOUD_SUFFIXES:
@@ -249,12 +252,12 @@ def predict_command(
             "timings": {k: round(v, 4) for k, v in prediction.timings.items()}}
     stable = None
     if verify and obj is not None:
-        stable = verify_placements(obj, prediction, rotation_in, position_in)
+        stable = verify_placements(obj, prediction, Pose(rotation_in, position_in))
         for entry, ok in zip(data["placements"], stable):
             entry["stable"] = bool(ok)
     if report is not None:
         _write_predict_report(report, source, cloud, prediction, obj,
-                              None if obj is None else (rotation_in, position_in), stable)
+                              None if obj is None else Pose(rotation_in, position_in), stable)
     if out is not None:
         from stableplace.dataset.storage import write_json_atomic
         write_json_atomic(out, data)
@@ -270,8 +273,7 @@ def _write_predict_report(path: Path, source: Path, cloud, prediction, obj, pose
     import tempfile
 
     from stableplace.html_report import HtmlReport
-    from stableplace.report_sections import (observation_section, prediction_section,
-                                             timings_section)
+    from stableplace.report_sections import observation_section, prediction_section, timings_section
     report = HtmlReport(f"stableplace predict: {source.name}")
     with tempfile.TemporaryDirectory() as images:
         observation_section(report, cloud, Path(images), str(source))
@@ -304,11 +306,10 @@ def evaluate_command(
         quiet: bool = typer.Option(False, help="No progress bars."),
         as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON.")):
     """The paper's evaluation: accuracy and diversity of every method on unseen objects."""
-    from stableplace.evaluate.methods import check_methods
+    from stableplace.evaluate.methods import METHODS, check_methods
     from stableplace.evaluate.objects import ground_truth
     from stableplace.evaluate.report import write_report
     from stableplace.evaluate.run import EvaluationConfig, evaluate_objects
-    from stableplace.evaluate.methods import METHODS
     chosen = check_methods(list(METHODS) if methods == "all" else
                            [m.strip() for m in methods.split(",") if m.strip()])
     if min(select, noises, workers, objects_per_category) < 1:

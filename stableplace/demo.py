@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from stableplace.dataset.storage import write_json_atomic
+from stableplace.geometry.pose import Pose
 
 #: Initial placements tried until one is constrained (one pick-and-place cannot flip it).
 MAX_TRIES = 6
@@ -37,8 +38,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     """Run the demo into ``out``; returns a short human-readable summary."""
     from stableplace.observation import initial_placement
     from stableplace.predict import Pipeline, verify
-    from stableplace.regrasp.task import (regrasp_predict_config, run_regrasp,
-                                          types_from_prediction)
+    from stableplace.regrasp.task import regrasp_predict_config, run_regrasp, types_from_prediction
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
     out = Path(out)
@@ -74,7 +74,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     timed("observe, predict and plan", start)
 
     start = time.perf_counter()
-    stable = verify(obj, prediction, rotation_in, position_in)
+    stable = verify(obj, prediction, Pose(rotation_in, position_in))
     timed("verify placements", start)
 
     start = time.perf_counter()
@@ -97,7 +97,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     result["initial_attempts"] = tries
     write_json_atomic(out / "plan.json", result)
     report = _write_report(out / "report.html", obj, cloud, prediction, stable,
-                           (rotation_in, position_in), result, timings)
+                           Pose(rotation_in, position_in), result, timings)
     timed("report", start)
     bar.close()
     summary = {"object": obj.name, "types_predicted": len(prediction.types()),
@@ -122,8 +122,8 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
 
 def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, timings) -> Path:
     from stableplace.html_report import HtmlReport
-    from stableplace.report_sections import (observation_section, prediction_section,
-                                             timings_section)
+    from stableplace.regrasp.report import regrasp_section
+    from stableplace.report_sections import observation_section, prediction_section, timings_section
     report = HtmlReport(f"stableplace demo: {obj.name}")
     with tempfile.TemporaryDirectory() as work:
         images = Path(work)
@@ -134,45 +134,3 @@ def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, t
         timings_section(report, {**timings, **{f"regrasp: {k}": v for k, v in
                                                result.get("timings", {}).items()}})
         return report.write(path)
-
-
-def regrasp_section(report, obj, result: dict, images: Path) -> None:
-    """The plan step by step: a frame at each pick and each place, and the outcome."""
-    from stableplace.regrasp.frames import FrameRenderer
-    from stableplace.regrasp.scene import HOME, MAX_OPENING
-    section = report.section("Regrasp plan", "regrasp")
-    one = result.get("one_step") or {}
-    section.paragraph(f"Goal: flip (type {result.get('goal_type')}). One pick-and-place: "
-                      f"{'possible' if one.get('possible') else 'impossible'}"
-                      f"{' — ' + one['reason'] if one.get('reason') else ''}.")
-    steps = result.get("executed") or (result.get("plan") or {}).get("steps", [])
-    with FrameRenderer(obj) as frames:
-        initial = result.get("initial")
-        if initial:
-            section.figure(frames.render(initial["rotation"], initial["position"], HOME,
-                                         MAX_OPENING, images / "initial.png"),
-                           f"initial placement, type {initial['type']}")
-        for index, step in enumerate(steps, 1):
-            for phase in ("pick", "place"):
-                node = step[phase]
-                width = step["grasp"].get("width", 0.0) if isinstance(step["grasp"], dict) else 0.0
-                image = frames.render(node["object_rotation"], node["object_position"],
-                                      node["joints"]["q_grasp"], width,
-                                      images / f"step{index}_{phase}.png")
-                above = f" {node['drop_m'] * 100:.1f} cm above the table" \
-                    if node.get("drop_m") else ""
-                tilted = f", let go leaned {node['tilt_deg']:.0f}°{above} to fall onto it" \
-                    if phase == "place" and node.get("tilt_deg") else ""
-                section.figure(image, f"step {index}: {phase} in type {node['type']}{tilted}")
-        if "final" in result:
-            final = result["final"]
-            section.figure(frames.render(final["rotation"], final["position"], HOME,
-                                         MAX_OPENING, images / "final.png"),
-                           f"final pose, type {final['type']}, "
-                           f"{final['angle_to_goal_deg']:.0f}° from the goal type")
-    if result.get("plan") is None:
-        section.paragraph(f"No plan: {result.get('reason')}", "bad")
-    elif "success" in result:
-        section.paragraph("Flip executed: " + ("success" if result["success"] else
-                                               f"failed — {result['reason']}"),
-                          "ok" if result["success"] else "bad")

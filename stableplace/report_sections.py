@@ -1,6 +1,6 @@
-"""The sections stableplace's HTML reports are made of (observation, placements,
-evaluation), built on :mod:`stableplace.html_report`. Pictures go to a work folder first
-and are embedded, so the report stays one file."""
+"""The sections stableplace's HTML reports share (observation, placements, timings), built
+on :mod:`stableplace.html_report`. Pictures go to a work folder first and are embedded, so
+the report stays one file."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stableplace.geometry.pose import Pose
 from stableplace.html_report import HtmlReport
 from stableplace.render import render_cloud, render_placement
 
@@ -22,10 +23,9 @@ def observation_section(report: HtmlReport, cloud, images: Path, source: str) ->
 
 
 def prediction_section(report: HtmlReport, prediction, images: Path, obj=None,
-                       pose_in: tuple[np.ndarray, np.ndarray] | None = None,
+                       pose_in: Pose | None = None,
                        stable: list[bool] | None = None) -> None:
     """One picture per predicted type: its best placement, score and verification."""
-    from stableplace.predict import placed_object_pose
     section = report.section("Predicted placement types", "placements")
     types = prediction.types()
     section.paragraph(f"{len(prediction.placements)} placements kept (score > threshold, on "
@@ -46,8 +46,9 @@ def prediction_section(report: HtmlReport, prediction, images: Path, obj=None,
             (f", {status}" if status else "")
         image = images / f"type_{entry['id']:02d}.png"
         if obj is not None and pose_in is not None:
-            rotation, position = placed_object_pose(best, prediction.centroid, *pose_in)
-            render_placement(obj, rotation, position, image, title=f"type {entry['id']}")
+            placed = best.object_pose(pose_in)
+            render_placement(obj, placed.rotation, placed.translation, image,
+                             title=f"type {entry['id']}")
         else:
             render_cloud(_placed_cloud(best, prediction), image, title=f"type {entry['id']}")
         section.figure(image, caption)
@@ -65,40 +66,3 @@ def _placed_cloud(placement, prediction) -> np.ndarray:
 def timings_section(report: HtmlReport, timings: dict[str, float]) -> None:
     section = report.section("Timings", "timings")
     section.table(["step", "seconds"], [[k, f"{v:.2f}"] for k, v in timings.items()])
-
-
-def evaluation_report(out: Path, summary: dict) -> Path:
-    """``out/report.html`` of an evaluation: averages, per-category tables, figures."""
-    from stableplace.evaluate.report import LABELS
-    report = HtmlReport("stableplace evaluation")
-    overview = report.section("Averages", "averages")
-    overview.paragraph(f"{summary['objects']} objects; "
-                       f"{summary['config'].get('select')} placements selected per object "
-                       "and method; averages over categories.")
-    overview.table(["method", "accuracy", "diversity", "selected per object"],
-                   [[LABELS[m][0].replace("*", ""),
-                     _percent(v["accuracy"]), _percent(v["diversity"]),
-                     f"{v['selected_mean']:.1f}" if v["selected_mean"] is not None else "–"]
-                    for m, v in summary["methods"].items()])
-    for metric in ("accuracy", "diversity"):
-        section = report.section(f"{metric.title()} per category", metric)
-        categories = summary["categories"]
-        section.table(["method"] + categories + ["average"],
-                      [[LABELS[m][0].replace("*", "")] +
-                       [_fraction(v["per_category"][c][metric]) for c in categories] +
-                       [_fraction(v[metric])] for m, v in summary["methods"].items()])
-    figures = report.section("Figures", "figures")
-    for name, caption in (("d_to.png", "d_to(R_T): distance from each ground-truth "
-                                       "orientation to the nearest generated one"),
-                          ("pr.png", "precision–recall of D and D_PN2 on refined placements")):
-        if (Path(out) / name).is_file():
-            figures.figure(Path(out) / name, caption)
-    return report.write(Path(out) / "report.html")
-
-
-def _percent(value) -> str:
-    return "–" if value is None else f"{100 * value:.1f} %"
-
-
-def _fraction(value) -> str:
-    return "–" if value is None else f"{value:.3f}"

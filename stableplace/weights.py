@@ -21,12 +21,16 @@ BUNDLED = Path(__file__).resolve().parent / "data" / "weights"
 
 @dataclass
 class LearnedStages:
-    """Trained G, R and D (eval mode) and the folders they were loaded from."""
+    """Trained G, R and D (eval mode), the folders they were loaded from, and the input
+    sizes they were trained with (``sizes`` of their ``config.json``): ``points`` per cloud
+    and D's feature-plane side ``plane_side``."""
 
     generator: nn.Module
     refiner: nn.Module
     discriminator: nn.Module
     folders: dict[str, Path]
+    points: int = 1024
+    plane_side: int = 16
 
 
 def weight_folder(name: str, root: Path | None = None) -> Path:
@@ -52,5 +56,18 @@ def load_pipeline(weights: Path | None = None, device: str = "cpu",
     folders = {role: weight_folder(name, weights) for role, name in
                (("generator", generator), ("refiner", "refiner"),
                 ("discriminator", discriminator))}
-    models = {role: load_model(folder, device)[0] for role, folder in folders.items()}
-    return LearnedStages(folders=folders, **models)
+    loaded = {role: load_model(folder, device) for role, folder in folders.items()}
+    return stages_of({role: model for role, (model, _) in loaded.items()},
+                     {role: config for role, (_, config) in loaded.items()}, folders)
+
+
+def stages_of(models: dict[str, nn.Module], configs: dict, folders: dict[str, Path]
+              ) -> LearnedStages:
+    """G, R and D (``models`` by role) with the input sizes their training ``configs``
+    share; networks trained on different numbers of points cannot share one input."""
+    points = {role: config.sizes.points for role, config in configs.items()}
+    if len(set(points.values())) != 1:
+        raise StableplaceError("the networks were trained on different numbers of points "
+                               f"per cloud ({points}); train them alike or load others")
+    return LearnedStages(folders=folders, points=next(iter(points.values())),
+                         plane_side=configs["discriminator"].sizes.plane_side, **models)

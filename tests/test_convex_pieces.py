@@ -8,7 +8,7 @@ from scipy.spatial import ConvexHull
 
 from stableplace.geometry.convex_pieces import convex_pieces, hull_misfit, mesh_pieces
 from stableplace.objects.catalog import make_part
-from stableplace.regrasp.scene import Scene
+from stableplace.sim.robot import Scene
 
 
 def box_surface(size, centre, count, rng) -> np.ndarray:

@@ -7,13 +7,13 @@ import sys
 import numpy as np
 import pytest
 
+from stableplace.errors import StableplaceError
 from stableplace.evaluate import hull, metrics
 from stableplace.evaluate.methods import check_methods, random_rotations_euler, select_by_type
 from stableplace.evaluate.report import summarise, table_latex, table_markdown
-from stableplace.errors import StableplaceError
-from stableplace.predict import Placement, placed_object_pose
-from stableplace.sim.stability import check_placement
-from stableplace.sim.world import World
+from stableplace.geometry.pose import Pose
+from stableplace.predict import Placement
+from stableplace.sim.stability import check_placements
 
 
 def _placement(score, type_id):
@@ -77,12 +77,8 @@ def test_a_box_has_three_hull_placements_and_all_of_them_are_stable(solids, sour
         shape, com = hull.cloud_hull_and_com(cloud.points)
         placements = hull.hull_placements(shape, com, centroid)
         assert len(placements) >= 6   # a scanned box's hull has a few extra facets
-    with World() as world:
-        body = world.add_object(box)
-        for placement in placements[:6]:
-            rotation, position = placed_object_pose(placement, centroid, rotation_in,
-                                                    position_in)
-            assert check_placement(world, body, rotation, position).stable
+    poses = [p.object_pose(Pose(rotation_in, position_in)) for p in placements[:6]]
+    assert all(result.stable for result in check_placements(box, poses))
     down = np.stack([p.rotation.T @ [0, 0, -1.0] for p in placements[:6]]) @ rotation_in
     axes = np.abs(down @ np.eye(3)).max(axis=1)      # each along a box axis
     assert np.allclose(axes, 1.0, atol=0.05)

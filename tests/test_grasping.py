@@ -3,12 +3,11 @@
 import numpy as np
 import pytest
 
-from stableplace.geometry.rotations import geodesic_distance
-from stableplace.grasping.candidates import (MAX_WIDTH, GraspConfig, antipodal_pairs,
-                                             sample_grasps)
-from stableplace.grasping.feasibility import feasible_grasps, prefilter
 from stableplace.geometry.pointcloud import estimate_normals
-from stableplace.regrasp.scene import Scene, tcp_pose_for
+from stableplace.geometry.rotations import geodesic_distance
+from stableplace.grasping.candidates import MAX_WIDTH, GraspConfig, antipodal_pairs, sample_grasps
+from stableplace.grasping.feasibility import feasible_grasps, prefilter
+from stableplace.sim.robot import Scene, tcp_pose_for
 
 BOX = np.array([0.03, 0.05, 0.04])     # side lengths, metres; 0.05 along y
 
@@ -98,7 +97,7 @@ def test_the_hand_model_finds_the_fingers_lowest_point_like_pybullet(scene):
     random arm configurations, the lowest finger point the model predicts from the TCP
     pose is the height PyBullet measures between the fingers and the table plane."""
     from stableplace.grasping.hand import finger_points
-    from stableplace.regrasp.scene import FINGER_JOINTS, HOME
+    from stableplace.sim.robot import FINGER_JOINTS, HOME
     rng = np.random.default_rng(7)
     for _ in range(12):
         q = HOME + rng.uniform(-0.6, 0.6, 7)
@@ -114,8 +113,13 @@ def test_the_hand_model_finds_the_fingers_lowest_point_like_pybullet(scene):
 
 def test_points_inside_hand_agrees_with_a_plain_half_space_test():
     """The bounding-box shortcut of the finger test against every plane for every point."""
-    from stableplace.grasping.hand import (TCP_OFFSET, finger_hull, finger_points,
-                                           hand_boxes, points_inside_hand)
+    from stableplace.grasping.hand import (
+        TCP_OFFSET,
+        finger_hull,
+        finger_points,
+        hand_boxes,
+        points_inside_hand,
+    )
     rng = np.random.default_rng(8)
     opening, margin = 0.03, 0.001
     points = rng.uniform([-0.03, -0.06, -0.14], [0.03, 0.06, 0.02], (20000, 3))
@@ -267,8 +271,8 @@ def test_contact_patches_agree_with_a_grasp_by_grasp_loop(box_points):
 def test_a_pad_on_a_face_has_a_wide_patch_and_one_on_an_edge_a_narrow_one():
     """Across a 30 mm cube from above: the pads lie on the faces, the patch is the
     footprint's 14 mm. The cube turned 45° about the approach: each pad meets an edge."""
-    from stableplace.grasping.candidates import contact_patches, grasp_frames
     from stableplace.geometry.rotations import rotation_about_z
+    from stableplace.grasping.candidates import contact_patches, grasp_frames
     cube = box_surface(20000, np.random.default_rng(7)) * 0.03 / BOX
     down = np.array([[0.0, 0.0, -1.0]])
     on_faces = grasp_frames(np.zeros(3), np.array([0.0, 1.0, 0.0]), down)

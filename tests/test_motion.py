@@ -5,7 +5,7 @@ import pytest
 
 from stableplace.regrasp.execute import TRANSIT_STEP, transit_waypoints
 from stableplace.regrasp.motion import rrt_connect, shortcut
-from stableplace.regrasp.scene import HOME, Scene
+from stableplace.sim.robot import HOME, Scene
 
 
 def wall_with_a_gap(a, b) -> bool:

@@ -6,8 +6,15 @@ import torch
 
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.rotations import rotation_about_z
-from stableplace.predict import (Pipeline, PredictConfig, gravity_directions, limit_correction,
-                                 prefer_higher_score, prune_orientations, rest_on_lowest_point)
+from stableplace.predict import (
+    Pipeline,
+    PredictConfig,
+    gravity_directions,
+    limit_correction,
+    prefer_higher_score,
+    prune_orientations,
+    rest_on_lowest_point,
+)
 from stableplace.training.stages import make_stage
 from stableplace.weights import LearnedStages
 
@@ -17,7 +24,7 @@ def untrained():
     torch.manual_seed(0)
     models = {name: make_stage(name).build_model("cpu").eval()
               for name in ("generator", "refiner", "discriminator")}
-    return LearnedStages(folders={}, **models)
+    return LearnedStages(folders={}, points=256, **models)
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +95,7 @@ def test_pruning_is_a_greedy_pass_in_order_up_to_max_count():
 
 @pytest.mark.parametrize("refine", [False, True])
 def test_placements_move_the_cloud_onto_the_table(untrained, box_cloud, refine):
-    config = PredictConfig(noises=32, points=256, score_threshold=0.0)
+    config = PredictConfig(noises=32, score_threshold=0.0)
     prediction = Pipeline(untrained, config, refine=refine).predict(box_cloud)
     placements = prediction.placements + prediction.rejected
     assert placements and prediction.centroid.shape == (3,)
@@ -122,7 +129,7 @@ def test_pipeline_keeps_the_better_scored_of_refined_and_unrefined(untrained, bo
                 for p in prediction.placements + prediction.rejected}
 
     # Every tilt of the untrained R is kept, so the two sides differ.
-    config = PredictConfig(noises=32, points=256, score_threshold=0.0, max_correction_deg=180.0)
+    config = PredictConfig(noises=32, score_threshold=0.0, max_correction_deg=180.0)
     both = scores_by_orientation(Pipeline(untrained, config))
     refined = scores_by_orientation(
         Pipeline(untrained, PredictConfig(**{**config.__dict__,
@@ -327,16 +334,16 @@ def test_hull_candidates_rest_each_stable_face_of_the_cloud_on_the_table(untrain
     assert [p.probability for p in poses] == sorted((p.probability for p in poses),
                                                     reverse=True)
     pipeline = Pipeline(untrained, PredictConfig(hull_proposals=4))
-    normalised, centroid_n, radius = pipeline.normalised_input(box_cloud)
-    candidates = pipeline.hull_candidates(normalised, poses, centroid_n, radius)
+    inputs = pipeline.normalised_input(box_cloud)
+    candidates = pipeline.hull_candidates(inputs, poses)
     assert len(candidates) == 4 and {c.origin for c in candidates} == {"hull"}
     for candidate, pose in zip(candidates, poses):
         assert np.degrees(np.arccos(np.clip(candidate.down @ pose.down, -1, 1))) < 1e-3
-        placed = (points - centroid_n) @ candidate.rotation.T + candidate.position
+        placed = (points - inputs.centroid) @ candidate.rotation.T + candidate.position
         assert abs(placed[:, 2].min()) < 1e-3        # the sampled points decide the rest
         assert 0.0 <= candidate.score <= 1.0
     none = Pipeline(untrained, PredictConfig(hull_proposals=0))
-    assert none.hull_candidates(normalised, poses, centroid_n, radius) == []
+    assert none.hull_candidates(inputs, poses) == []
 
 
 def test_predict_keeps_hull_candidates_only_when_d_scores_them_above_the_threshold(
@@ -434,10 +441,10 @@ def test_noise_scale_sets_the_spread_of_the_generators_draws(untrained, box_clou
     same directions at every scale."""
     def outputs(scale):
         pipeline = Pipeline(untrained, PredictConfig(noises=16, noise_scale=scale))
-        return pipeline.generate(pipeline.normalised_input(box_cloud)[0])
+        return pipeline.generate(pipeline.normalised_input(box_cloud).points)
 
     still, plain = outputs(0.0), outputs(1.0)
     assert torch.allclose(still, still[0].expand_as(still), atol=1e-6)
     assert (plain - plain[0]).abs().amax() > 1e-3
     default = Pipeline(untrained, PredictConfig(noises=16))
-    assert torch.equal(default.generate(default.normalised_input(box_cloud)[0]), plain)
+    assert torch.equal(default.generate(default.normalised_input(box_cloud).points), plain)

@@ -8,23 +8,32 @@ import pybullet
 import pytest
 import torch
 import trimesh
+from clouds import box_cloud
 from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
-from stableplace.regrasp.placements import (PlacementType, flip_type, merge_by_axis,
-                                            oracle_types, roll_variants, snap_to_faces)
-from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
-from stableplace.regrasp.planner import RegraspPlanner, node_positions
 from stableplace.regrasp.execute import TRANSIT_PART_MARGIN, Executor, transit_waypoints
-from stableplace.regrasp.scene import FINGER_JOINTS, HOME, Scene
-from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of,
-                                        table_contact_points)
+from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
+from stableplace.regrasp.placements import (
+    PlacementType,
+    flip_type,
+    merge_by_axis,
+    oracle_types,
+    roll_variants,
+    snap_to_faces,
+)
+from stableplace.regrasp.planner import RegraspPlanner, node_positions
+from stableplace.regrasp.support import (
+    com_estimate,
+    lean_rotation,
+    support_of,
+    table_contact_points,
+)
 from stableplace.regrasp.task import placement_types, run_regrasp
-
-from clouds import box_cloud
+from stableplace.sim.robot import FINGER_JOINTS, HOME, Scene
 
 #: G's outputs for the acceptance test (the CLI's default is 1024).
 NOISES = 1024

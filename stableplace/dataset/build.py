@@ -8,7 +8,6 @@ order in which they finish. Finished objects are skipped on a rerun.
 from __future__ import annotations
 
 import json
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -16,20 +15,29 @@ import numpy as np
 import trimesh
 from tqdm import tqdm
 
-from stableplace import __version__
-from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, OBJECTS_DIR, ObjectRecord,
-                                         object_path,
-                                         read_object, stored_recipe, summarize,
-                                         write_json_atomic, write_object)
+from stableplace.dataset.storage import (
+    FORMAT_VERSION,
+    MANIFEST,
+    OBJECTS_DIR,
+    ObjectRecord,
+    object_path,
+    read_object,
+    stored_recipe,
+    summarize,
+    write_json_atomic,
+    write_object,
+)
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
 from stableplace.errors import DatasetError
 from stableplace.geometry.rotations import matrix_to_quat, rotation_about_z
 from stableplace.objects.rigid import RigidObject
 from stableplace.parallel import Executor, run_tasks
+from stableplace.seeding import object_seed
 from stableplace.sim.drops import DropConfig, drop_object
 from stableplace.sim.observe import ObservationConfig, observe_placement
 from stableplace.sim.placements import sample_touching_placements
 from stableplace.sim.world import resting_position
+from stableplace.version import __version__
 
 
 @dataclass(frozen=True)
@@ -77,11 +85,6 @@ def catalog_specs(split: str, objects_per_category: int,
 
 def object_specs(objects: list[RigidObject]) -> list[ObjectSpec]:
     return [ObjectSpec(o.name, o.category, o.split, obj=o) for o in objects]
-
-
-def object_seed(build_seed: int, name: str) -> np.random.SeedSequence:
-    """Seed of one object: independent of worker count and order (stable across runs)."""
-    return np.random.SeedSequence([build_seed, zlib.crc32(name.encode())])
 
 
 def build_record(obj: RigidObject, recipe: Recipe, progress=None) -> ObjectRecord:

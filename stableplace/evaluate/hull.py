@@ -21,5 +21,5 @@ def hull_placements(hull: trimesh.Trimesh, com: np.ndarray, centroid: np.ndarray
     """One placement per stable face, scored by its quasi-static probability and numbered
     as its own type (arguments: :func:`stableplace.geometry.stable_poses.hull_poses`)."""
     return [Placement(pose.rotation, pose.position, pose.probability, index,
-                      pose.hull_rotation)
+                      pose.hull_rotation, centroid=np.asarray(centroid, dtype=float))
             for index, pose in enumerate(hull_poses(hull, com, centroid, to_hull))]

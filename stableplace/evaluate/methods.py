@@ -26,9 +26,9 @@ from scipy.spatial.transform import Rotation
 from stableplace.errors import StableplaceError
 from stableplace.evaluate import hull
 from stableplace.geometry.pointcloud import PointCloud
-from stableplace.predict import (Pipeline, Placement, PredictConfig, gravity_directions,
-                                 prefer_higher_score, prune_orientations)
-from stableplace.weights import LearnedStages, weight_folder
+from stableplace.geometry.pose import Pose
+from stableplace.predict import Pipeline, Placement, PredictConfig, gravity_directions
+from stableplace.weights import stages_of, weight_folder
 
 METHODS = ("ours", "g_random", "g_cd", "g_l2g", "no_refine", "d_pn2", "d_random",
            "hull_cloud", "hull_mesh")
@@ -76,7 +76,8 @@ def random_rotations_euler(count: int, rng: np.random.Generator) -> np.ndarray:
 
 
 class MethodRunner:
-    """Loads the networks the chosen methods need once and runs them on clouds."""
+    """Loads the networks the chosen methods need once and runs them on clouds, each as
+    the one :class:`stableplace.predict.Pipeline` with its own stages injected."""
 
     def __init__(self, methods: list[str], weights: Path | None = None,
                  config: PredictConfig | None = None, select: int = 10, device: str = "cpu"):
@@ -91,17 +92,29 @@ class MethodRunner:
             needed.add("discriminator_pn2")
         if "g_random" in self.methods:
             needed.add("generator")   # only as a stand-in in the pipeline object
-        self.models = {name: load_model(weight_folder(name, weights), device)[0]
+        self.models = {name: load_model(weight_folder(name, weights), device)
                        for name in sorted(needed)}
 
-    def _pipeline(self, generator: str, refine: bool = True) -> Pipeline:
-        stages = LearnedStages(generator=self.models[generator], refiner=self.models["refiner"],
-                               discriminator=self.models["discriminator"], folders={})
-        return Pipeline(stages, self.config, self.device, refine=refine)
+    def pipeline(self, method: str, rng: np.random.Generator) -> Pipeline:
+        """The product's pipeline with ``method``'s generator, refiner and discriminator;
+        G_random and D_random draw from ``rng``."""
+        names = {"generator": GENERATOR_OF[method] or "generator", "refiner": "refiner",
+                 "discriminator": "discriminator_pn2" if method == "d_pn2" else "discriminator"}
+        stages = stages_of({role: self.models[name][0] for role, name in names.items()},
+                           {role: self.models[name][1] for role, name in names.items()}, {})
+        generate = score = None
+        if GENERATOR_OF[method] is None:
+            def generate(points: torch.Tensor) -> torch.Tensor:
+                return torch.as_tensor(random_rotations_euler(self.config.noises, rng),
+                                       dtype=torch.float32, device=points.device)
+        if method == "d_random":
+            def score(placed: torch.Tensor) -> torch.Tensor:
+                return torch.ones(len(placed))
+        return Pipeline(stages, self.config, self.device, refine=method != "no_refine",
+                        generate=generate, score=score)
 
-    def run(self, cloud: PointCloud, pose_in: tuple[np.ndarray, np.ndarray], obj,
-            rng: np.random.Generator, methods: list[str] | None = None
-            ) -> dict[str, MethodOutput]:
+    def run(self, cloud: PointCloud, pose_in: Pose, obj, rng: np.random.Generator,
+            methods: list[str] | None = None) -> dict[str, MethodOutput]:
         """The chosen methods (default: all the runner loaded) on one observed cloud of
         ``obj`` at pose ``pose_in``.
 
@@ -110,94 +123,36 @@ class MethodRunner:
         """
         chosen = [m for m in self.methods if methods is None or m in methods]
         outputs: dict[str, MethodOutput] = {}
-        rotation_in = np.asarray(pose_in[0])
-        learned = [m for m in chosen if m in GENERATOR_OF]
-        if learned:
-            outputs.update(self._learned(cloud, rotation_in, learned, rng))
+        for method in (m for m in chosen if m in GENERATOR_OF):
+            outputs[method] = self._learned(method, cloud, pose_in, rng)
         if "hull_cloud" in chosen:
             shape, com = hull.cloud_hull_and_com(cloud.points)
             placements = hull.hull_placements(shape, com, cloud.points.mean(axis=0))
             outputs["hull_cloud"] = MethodOutput(placements[:self.select])
         if "hull_mesh" in chosen:
-            to_object = (rotation_in.T, -rotation_in.T @ np.asarray(pose_in[1]))
+            to_object = pose_in.inverse()
             placements = hull.hull_placements(obj.mesh, obj.com, cloud.points.mean(axis=0),
-                                              to_object)
+                                              (to_object.rotation, to_object.translation))
             outputs["hull_mesh"] = MethodOutput(placements[:self.select])
         return outputs
 
-    @torch.no_grad()
-    def _learned(self, cloud: PointCloud, rotation_in: np.ndarray, methods: list[str],
-                 rng: np.random.Generator) -> dict[str, MethodOutput]:
-        base = self._pipeline("generator")
-        points, centroid, radius = base.normalised_input(cloud)
-        outputs = {}
-        runs: dict[tuple, tuple] = {}      # (generator, refine) → its candidates, shared
-
-        def candidates(generator: str | None, refine: bool):
-            key = (generator, refine)
-            if key not in runs:
-                pipeline = self._pipeline(generator or "generator", refine)
-                if (generator, not refine) in runs:     # same G outputs, other R setting
-                    raw = runs[(generator, not refine)][0]
-                elif generator is None:
-                    raw = torch.as_tensor(random_rotations_euler(self.config.noises, rng),
-                                          dtype=torch.float32, device=points.device)
-                else:
-                    raw = pipeline.generate(points)
-                pruned = raw[prune_orientations(raw, self.config.duplicate_deg,
-                                                self.config.max_orientations)]
-                total, translation, placed = pipeline.place(points, pruned)
-                runs[key] = (raw, pruned, total, translation, placed, pipeline)
-            return runs[key]
-
-        def down_in_object_frame(raw: torch.Tensor) -> np.ndarray:
-            return gravity_directions(raw).cpu().numpy() @ rotation_in   # R_inᵀ u per row
-
-        scored: dict[tuple, torch.Tensor] = {}   # (generator, refine, D) → s_D, shared
-        poses = base.hull_poses(cloud.points, centroid)
-        from_hull: dict[str, list[Placement]] = {}   # D → the hull poses it scored
-
-        def hull_candidates(judge: str) -> list[Placement]:
-            if judge not in from_hull:
-                from_hull[judge] = base.hull_candidates(points, poses, centroid, radius,
-                                                        self.models[judge])
-            return [replace(p) for p in from_hull[judge]]   # select() numbers their types
-
-        def scores_of(generator: str | None, refine: bool, discriminator: str) -> torch.Tensor:
-            key = (generator, refine, discriminator)
-            if key not in scored:
-                *_, placed, pipeline = candidates(generator, refine)
-                scored[key] = pipeline.score(placed, self.models[discriminator])
-            return scored[key]
-
-        for method in methods:
-            generator = GENERATOR_OF[method]
-            refine = method != "no_refine"
-            raw, pruned, total, translation, placed, pipeline = candidates(generator, refine)
-            if method == "d_random":
-                scores = torch.ones(len(placed))
-            else:
-                judge = "discriminator_pn2" if method == "d_pn2" else "discriminator"
-                scores = scores_of(generator, refine, judge)
-                if refine and self.config.unrefined_when_preferred:
-                    _, _, plain_total, plain_translation, _, _ = candidates(generator, False)
-                    total, translation, scores = prefer_higher_score(
-                        (total, translation, scores),
-                        (plain_total, plain_translation, scores_of(generator, False, judge)))
-            placements = pipeline.placements(pruned, total, translation, scores, centroid, radius)
-            if method == "d_random":
-                order = rng.permutation(len(placements))[:self.select]
-                selected = [placements[i] for i in order]
-            else:
-                candidates_all = placements + hull_candidates(judge)
-                selected = select_by_type(pipeline.select(candidates_all, centroid,
-                                                          cloud.points, poses).placements,
-                                          self.select)
-            extra = {"candidates": len(placements)}
-            if method in ("ours", "d_pn2"):
-                extra["all"] = placements        # for the precision–recall curves
-            outputs[method] = MethodOutput(selected, down_in_object_frame(raw), extra)
-        return outputs
+    def _learned(self, method: str, cloud: PointCloud, pose_in: Pose,
+                 rng: np.random.Generator) -> MethodOutput:
+        pipeline = self.pipeline(method, rng)
+        candidates = pipeline.candidates(cloud)
+        if method == "d_random":
+            order = rng.permutation(len(candidates.generated))[:self.select]
+            selected = [candidates.generated[i] for i in order]
+        else:
+            kept = pipeline.select(candidates.all, candidates.inputs.centroid, cloud.points,
+                                   candidates.poses).placements
+            selected = select_by_type(kept, self.select)
+        extra = {"candidates": len(candidates.generated)}
+        if method in ("ours", "d_pn2"):
+            extra["all"] = candidates.generated        # for the precision–recall curves
+        # G's raw outputs' gravity directions in the object frame: R_inᵀ u per row.
+        down = gravity_directions(candidates.raw).cpu().numpy() @ pose_in.rotation
+        return MethodOutput(selected, down, extra)
 
 
 def prediction_config(noises: int, seed: int, hull_proposals: int | None = None

@@ -12,6 +12,7 @@ import numpy as np
 
 from stableplace.dataset.storage import write_json_atomic
 from stableplace.evaluate.methods import METHODS
+from stableplace.html_report import HtmlReport
 
 #: Row labels of the tables, in the paper's notation, and the sections they fall into.
 LABELS = {
@@ -173,6 +174,41 @@ def write_report(results: list[dict], methods: list[str], out: Path, config: dic
     (out / "tables.tex").write_text(
         table_latex(summary, "accuracy", "The Accuracy of Predicted Placements") + "\n\n" +
         table_latex(summary, "diversity", "The Diversity of Predicted Placements") + "\n")
-    from stableplace.report_sections import evaluation_report
     evaluation_report(out, summary)
     return summary
+
+
+def evaluation_report(out: Path, summary: dict) -> Path:
+    """``out/report.html`` of an evaluation: averages, per-category tables, figures."""
+    report = HtmlReport("stableplace evaluation")
+    overview = report.section("Averages", "averages")
+    overview.paragraph(f"{summary['objects']} objects; "
+                       f"{summary['config'].get('select')} placements selected per object "
+                       "and method; averages over categories.")
+    overview.table(["method", "accuracy", "diversity", "selected per object"],
+                   [[LABELS[m][0].replace("*", ""),
+                     _percent(v["accuracy"]), _percent(v["diversity"]),
+                     f"{v['selected_mean']:.1f}" if v["selected_mean"] is not None else "–"]
+                    for m, v in summary["methods"].items()])
+    for metric in ("accuracy", "diversity"):
+        section = report.section(f"{metric.title()} per category", metric)
+        categories = summary["categories"]
+        section.table(["method"] + categories + ["average"],
+                      [[LABELS[m][0].replace("*", "")] +
+                       [_fraction(v["per_category"][c][metric]) for c in categories] +
+                       [_fraction(v[metric])] for m, v in summary["methods"].items()])
+    figures = report.section("Figures", "figures")
+    for name, caption in (("d_to.png", "d_to(R_T): distance from each ground-truth "
+                                       "orientation to the nearest generated one"),
+                          ("pr.png", "precision–recall of D and D_PN2 on refined placements")):
+        if (Path(out) / name).is_file():
+            figures.figure(Path(out) / name, caption)
+    return report.write(Path(out) / "report.html")
+
+
+def _percent(value) -> str:
+    return "–" if value is None else f"{100 * value:.1f} %"
+
+
+def _fraction(value) -> str:
+    return "–" if value is None else f"{value:.3f}"

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import time
-import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -21,8 +20,9 @@ from tqdm import tqdm
 from stableplace.dataset.storage import ObjectRecord, safe_name, write_json_atomic
 from stableplace.evaluate import metrics
 from stableplace.evaluate.methods import MethodRunner, prediction_config
+from stableplace.geometry.pose import Pose
 from stableplace.parallel import Executor, run_tasks
-from stableplace.predict import placed_object_pose
+from stableplace.seeding import object_rng
 
 #: Labelled refined placements per object for the precision–recall curves of D and D_PN2
 #: (the paper uses 2,000 over 99 objects).
@@ -39,66 +39,56 @@ class EvaluationConfig:
     hull_proposals: int | None = None   # None: the pipeline's default (PredictConfig)
 
 
-def object_rng(seed: int, name: str) -> np.random.Generator:
-    return np.random.default_rng([seed, zlib.crc32(name.encode())])
-
-
 def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
                     runner: MethodRunner | None = None, methods: list[str] | None = None) -> dict:
     """Accuracy, diversity, d_to and labelled placements of one object (JSON-able)."""
-    from stableplace.sim.stability import check_placement
-    from stableplace.sim.world import World
+    from stableplace.sim.stability import check_placements
     methods = list(methods or config.methods)
     runner = runner or MethodRunner(methods, _weights(config), prediction_config(
         config.noises, config.seed, config.hull_proposals), config.select)
     rng = object_rng(config.seed, record.obj.name)
     index = int(rng.integers(record.observation_count))
     cloud, rotation_in, position_in = record.observation(index)
+    pose_in = Pose(rotation_in, position_in)
     initial_type = int(record.observations["type"][index])
     type_down, type_owner = record.types["down"], record.types["down_type"]
-    centroid = cloud.points.mean(axis=0)
     start = time.perf_counter()
-    outputs = runner.run(cloud, (rotation_in, position_in), record.obj, rng, methods)
+    outputs = runner.run(cloud, pose_in, record.obj, rng, methods)
     predict_seconds = time.perf_counter() - start
     result = {"name": record.obj.name, "category": record.obj.category,
               "type_count": record.type_count, "initial_type": initial_type,
               "observation": index, "methods": {}, "d_to": {}}
-    with World() as world:
-        body = world.add_object(record.obj)
-
-        def check(placements):
-            out = []
-            for placement in placements:
-                rotation, position = placed_object_pose(placement, centroid, rotation_in,
-                                                        position_in)
-                outcome = check_placement(world, body, rotation, position)
-                down = rotation.T @ np.array([0.0, 0.0, -1.0])
-                out.append((outcome.stable, metrics.matched_types(down, type_down,
-                                                                  type_owner)[0]))
-            return out
-
-        for method, output in outputs.items():
-            checked = check(output.selected)
-            stable = [bool(s) for s, _ in checked]
-            found = [t for s, t in checked if s]
-            result["methods"][method] = {
-                "selected": len(stable), "stable": stable,
-                "types": [t for _, t in checked],
-                "scores": [round(p.score, 5) for p in output.selected],
-                "accuracy": metrics.accuracy(stable),
-                "diversity": metrics.diversity(found, initial_type, record.type_count),
-                "candidates": output.extra.get("candidates")}
-            if output.generated_down is not None and method in ("ours", "g_random", "g_cd",
-                                                                  "g_l2g"):
-                result["d_to"][method] = np.round(
-                    metrics.d_to(output.generated_down, type_down), 5).tolist()
-        if "ours" in outputs and "d_pn2" in outputs:
-            ours, pn2 = outputs["ours"].extra["all"], outputs["d_pn2"].extra["all"]
-            pick = rng.permutation(len(ours))[:PR_SAMPLES]
-            labels = [bool(s) for s, _ in check([ours[i] for i in pick])]
-            result["pr"] = {"stable": labels,
+    # What is simulated: every method's selection, then the precision–recall sample.
+    checked = {method: output.selected for method, output in outputs.items()}
+    if "ours" in outputs and "d_pn2" in outputs:
+        ours, pn2 = outputs["ours"].extra["all"], outputs["d_pn2"].extra["all"]
+        pick = rng.permutation(len(ours))[:PR_SAMPLES]
+        checked["pr"] = [ours[i] for i in pick]
+    poses = [p.object_pose(pose_in) for placements in checked.values() for p in placements]
+    outcomes = iter(check_placements(record.obj, poses))
+    for method, placements in checked.items():
+        stable, types = [], []
+        for placement in placements:
+            stable.append(bool(next(outcomes).stable))
+            down = placement.object_pose(pose_in).rotation.T @ np.array([0.0, 0.0, -1.0])
+            types.append(metrics.matched_types(down, type_down, type_owner)[0])
+        if method == "pr":
+            result["pr"] = {"stable": stable,
                             "d": [round(ours[i].score, 5) for i in pick],
                             "d_pn2": [round(pn2[i].score, 5) for i in pick]}
+            continue
+        output = outputs[method]
+        found = [t for s, t in zip(stable, types) if s]
+        result["methods"][method] = {
+            "selected": len(stable), "stable": stable, "types": types,
+            "scores": [round(p.score, 5) for p in output.selected],
+            "accuracy": metrics.accuracy(stable),
+            "diversity": metrics.diversity(found, initial_type, record.type_count),
+            "candidates": output.extra.get("candidates")}
+        if output.generated_down is not None and method in ("ours", "g_random", "g_cd",
+                                                              "g_l2g"):
+            result["d_to"][method] = np.round(
+                metrics.d_to(output.generated_down, type_down), 5).tolist()
     result["seconds"] = {"predict": round(predict_seconds, 3),
                          "total": round(time.perf_counter() - start, 3)}
     return result

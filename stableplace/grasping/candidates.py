@@ -1,6 +1,6 @@
 """Antipodal grasp candidates on an object's point cloud, in the object frame.
 
-Grasp frame (= the Panda's TCP frame, :mod:`stableplace.regrasp.scene`): origin midway
+Grasp frame (= the Panda's TCP frame, :mod:`stableplace.sim.robot`): origin midway
 between the two contact points (or up to ``GraspConfig.depths`` behind it along the
 approach, so that the contacts sit nearer the fingertips), z the approach direction (from the hand towards the
 object), y the closing axis (the line through the contacts), x = y × z. A grasp is the 4×4

@@ -28,7 +28,7 @@ import numpy as np
 
 from stableplace.grasping.candidates import Grasp
 from stableplace.grasping.hand import hand_lowest_height
-from stableplace.regrasp.scene import Scene, tcp_pose_for
+from stableplace.sim.robot import Scene, tcp_pose_for
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,6 @@ docstring in :mod:`stableplace.objects.parts` for what a ratio is relative to).
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -37,6 +36,7 @@ from stableplace.objects.parts import (
     transmission,
 )
 from stableplace.objects.rigid import RigidObject, prepare_mesh
+from stableplace.seeding import name_key
 
 SPLITS = ("train", "test")
 #: Part of the RNG seed, so a category's train and test parts never share a stream.
@@ -321,13 +321,8 @@ def sample_params(category: Category, split: str, rng: np.random.Generator
     return values
 
 
-def stable_int(text: str) -> int:
-    """A process-independent integer for a name (Python's ``hash`` is salted per run)."""
-    return zlib.crc32(text.encode("utf-8"))
-
-
 def part_rng(category: str, seed: int, split: str) -> np.random.Generator:
-    return np.random.default_rng([int(seed), stable_int(category), _SPLIT_INDEX[split]])
+    return np.random.default_rng([int(seed), name_key(category), _SPLIT_INDEX[split]])
 
 
 def part_name(category: str, split: str, seed: int) -> str:

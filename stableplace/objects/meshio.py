@@ -16,7 +16,9 @@ from pathlib import Path
 import trimesh
 
 from stableplace.errors import MeshError
+from stableplace.objects.mesh_file import read_mesh_file
 from stableplace.objects.rigid import RigidObject, prepare_mesh
+from stableplace.objects.urdf import load_urdf_mass, load_urdf_mesh
 
 #: Suffixes read as plain meshes (compared case-insensitively).
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
@@ -26,11 +28,6 @@ URDF_SUFFIX = ".urdf"
 SAVE_SUFFIXES = (".obj", ".stl", ".ply")
 #: Category of objects imported from individual files.
 DEFAULT_CATEGORY = "custom"
-
-
-def _one_line(text: str) -> str:
-    """Collapse a (possibly multi-line) exception text so the message fits on one line."""
-    return " ".join(str(text).split())
 
 
 def validate_scale(scale: float, label: str) -> float:
@@ -44,38 +41,10 @@ def validate_scale(scale: float, label: str) -> float:
     return value
 
 
-def read_mesh_file(path: Path, label: str) -> trimesh.Trimesh:
-    """Read any file trimesh understands as one triangle mesh (scenes are concatenated).
-
-    The suffix is not checked here, so URDFs can reference formats such as ``.dae``.
-    Loader failures of any kind become a :class:`MeshError`: trimesh raises a wide range
-    of exception types on corrupt input, and none of them is a bug of ours.
-    """
-    if not path.is_file():
-        raise MeshError(f"{label}: no such file")
-    if path.stat().st_size == 0:
-        raise MeshError(f"{label}: the file is empty")
-    try:
-        mesh = trimesh.load(str(path), force="mesh")
-    except Exception as exc:  # noqa: BLE001 - see docstring
-        raise MeshError(
-            f"{label}: cannot read the mesh ({type(exc).__name__}: {_one_line(exc)})") from None
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise MeshError(f"{label}: the file holds no triangle mesh "
-                        f"(got {type(mesh).__name__})")
-    if len(mesh.faces) == 0:
-        # Text or foreign files often parse "successfully" into nothing.
-        raise MeshError(f"{label}: no triangles could be read; the file is empty, "
-                        f"corrupt or not a valid {path.suffix.lstrip('.').upper()} file")
-    return mesh
-
-
 def _read_any(path: Path, label: str) -> trimesh.Trimesh:
     """Read a mesh or a URDF, chosen by suffix."""
     suffix = path.suffix.lower()
     if suffix == URDF_SUFFIX:
-        # Imported here because urdf.py reuses read_mesh_file from this module.
-        from stableplace.objects.urdf import load_urdf_mesh
         return load_urdf_mesh(path)
     if suffix in MESH_SUFFIXES:
         return read_mesh_file(path, label)
@@ -117,7 +86,6 @@ def load_object(path: str | Path, scale: float = 1.0, name: str | None = None,
         mass_from_hull=from_hull,
     )
     if file_path.suffix.lower() == URDF_SUFFIX:
-        from stableplace.objects.urdf import load_urdf_mass
         mass = load_urdf_mass(file_path)
         if mass is not None:
             # The URDF's mass, spread uniformly: what the hand must hold.

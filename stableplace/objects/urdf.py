@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 
 from stableplace.errors import MeshError
-from stableplace.objects.meshio import read_mesh_file
+from stableplace.objects.mesh_file import read_mesh_file
 
 log = logging.getLogger(__name__)
 

@@ -28,7 +28,7 @@ descent, the retreat) are short joint segments between IK solutions of nearby TC
 which stay within a fraction of a mm of the straight Cartesian line.
 
 Frames: world (z up, table z = 0); object poses object frame → world; the TCP is
-``panda_grasptarget`` (z approach, y closing axis), :mod:`stableplace.regrasp.scene`.
+``panda_grasptarget`` (z approach, y closing axis), :mod:`stableplace.sim.robot`.
 """
 
 from __future__ import annotations
@@ -37,15 +37,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction, \
-    pose_matrix
+from stableplace.geometry.rotations import (
+    angle_between,
+    geodesic_distance,
+    gravity_direction,
+    pose_matrix,
+)
 from stableplace.regrasp.motion import rrt_connect, shortcut
-from stableplace.regrasp.placements import resting_faces, turn_onto_face
+from stableplace.regrasp.placements import SNAP_DEG, resting_faces, turn_onto_face
 from stableplace.regrasp.planner import Step
-from stableplace.regrasp.scene import (ARM_EFFORT, ARM_JOINTS, FINGER_JOINTS, HOME, MAX_OPENING,
-                                       TABLE_CHECKED_LINKS, Scene)
 from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
 from stableplace.sim.rest import RestConfig, settle
+from stableplace.sim.robot import (
+    ARM_EFFORT,
+    ARM_JOINTS,
+    FINGER_JOINTS,
+    HOME,
+    MAX_OPENING,
+    TABLE_CHECKED_LINKS,
+    Scene,
+)
 from stableplace.sim.world import Body
 
 
@@ -64,7 +75,6 @@ class ExecutionConfig:
     #: m straight up before the way to a pick when no way from where the hand is clears the
     #: part (it is still just above it after a place; see :meth:`Executor._transit`)
     clear_rise: float = 0.10
-    track_in_hand: bool = True        # place the object as held, not as grasped (see below)
     #: Above the place, the in-hand pose is re-measured and the hand re-aimed up to this
     #: many more times, until the part hangs within ``realign_tolerance_deg`` of its target.
     realign_passes: int = 4
@@ -78,7 +88,6 @@ class ExecutionConfig:
     #: the finger contacts moves its centre by a cm or so and is still held; the re-aim
     #: above the place compensates that.
     slip_distance: float = 0.025
-    slip_angle_deg: float = 15.0
     tip_angle_deg: float = 15.0       # gravity direction off the placed type: it tipped over
     #: The part moved this much between the start of a step and the grasp: the arm knocked
     #: it on its way (the step fails with ``retry``: the part is picked from where it lies).
@@ -89,7 +98,7 @@ class ExecutionConfig:
     #: support edge (see :meth:`Executor._leaned`).
     lean_fraction: float = 0.4
     lean_below_deg: float = 10.0
-    snap_deg: float = 8.0             # place targets turned onto a hull face this near
+    snap_deg: float = SNAP_DEG        # place targets turned onto a hull face this near
 
 
 @dataclass
@@ -259,17 +268,15 @@ class Executor:
         return np.linalg.inv(pose_matrix(tcp_rotation, tcp)) @ pose_matrix(rotation, position)
 
     def _slipped(self, before: np.ndarray) -> bool:
-        """The object moved in the hand. A turn about the finger contacts is a slip only
-        when the place does not track the in-hand pose: with tracking it is compensated
-        (the part swings by up to ~15° while the hand turns through a transit)."""
+        """The object's centre of mass moved in the hand. A turn about the finger contacts
+        is no slip: the place tracks the in-hand pose and compensates it (the part swings
+        by up to ~15° while the hand turns through a transit)."""
         after = self.object_in_hand()
         # Measured at the centre of mass: the mesh frame's origin can lie far from the part,
         # and then a swing the re-aim compensates would move it by decimetres.
         com = np.append(self.body.obj.com, 1.0)
         moved = np.linalg.norm((after @ com - before @ com)[:3]) > self.config.slip_distance
-        turned = geodesic_distance(after[:3, :3], before[:3, :3]) \
-            > np.deg2rad(self.config.slip_angle_deg)
-        return bool(moved or (turned and not self.config.track_in_hand))
+        return bool(moved)
 
     def _moved_since(self, rotation: np.ndarray, position: np.ndarray) -> bool:
         """The part no longer lies at (rotation, position), measured at its centre of mass
@@ -479,23 +486,20 @@ class Executor:
         drop = step.place.drop
         q_above = q_below = None
         for attempt in range(1 + config.realign_passes):
-            if config.track_in_hand:
-                # Where the TCP must go so that the object *as it is held now* lands at the
-                # planned pose: two finger contacts let the part swing about the closing
-                # axis when the hand turns (carrying changes the hand's orientation by up
-                # to 90°), and on a narrow face a few degrees decide between standing and
-                # tipping. Measured again once the hand stands still above the place.
-                # (A real arm gets the in-hand pose from the same tracker that reads the
-                # object's pose between steps.)
-                tcp_target = target @ np.linalg.inv(self.object_in_hand())
-            else:
-                tcp_target = target @ grasp.pose
+            # Where the TCP must go so that the object *as it is held now* lands at the
+            # planned pose: two finger contacts let the part swing about the closing axis
+            # when the hand turns (carrying changes the hand's orientation by up to 90°),
+            # and on a narrow face a few degrees decide between standing and tipping.
+            # Measured again once the hand stands still above the place. (A real arm gets
+            # the in-hand pose from the same tracker that reads the object's pose between
+            # steps.)
+            tcp_target = target @ np.linalg.inv(self.object_in_hand())
             rotation, position = tcp_target[:3, :3], tcp_target[:3, 3]
             ends = self._descent_ends(rotation, position, q, search=drop == 0)
             if ends is None:
                 if q_above is not None:
                     break               # keep the last reachable aim
-                if attempt == 0 and config.track_in_hand:
+                if attempt == 0:
                     # The part hangs so far off the grasp that the tracked aim is out of
                     # reach: fall back to the planned TCP pose (it was checked by IK).
                     tcp_target = target @ grasp.pose
@@ -510,7 +514,7 @@ class Executor:
             self.move(q_above)
             self.wait(config.settle_in_hand_time)
             held, _ = self.scene.world.pose(self.body)
-            if not config.track_in_hand or geodesic_distance(held, target[:3, :3]) \
+            if geodesic_distance(held, target[:3, :3]) \
                     <= np.deg2rad(config.realign_tolerance_deg):
                 break
         # A part that left the hand on the way (thrown by a wrist swing, say) already lies

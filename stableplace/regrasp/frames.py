@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pybullet
 
-from stableplace.regrasp.scene import Scene
+from stableplace.sim.robot import Scene
 
 _OBJECT_COLOUR = (0.25, 0.45, 0.85, 1.0)
 

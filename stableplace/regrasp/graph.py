@@ -17,11 +17,10 @@ import numpy as np
 from stableplace.errors import StableplaceError
 from stableplace.geometry.rotations import rotation_about_z
 from stableplace.grasping.candidates import Grasp
-from stableplace.grasping.feasibility import (FeasibilityConfig, GraspSolution,
-                                              feasible_grasps)
+from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, feasible_grasps
 from stableplace.grasping.shared import MIN_PATCH, shared_grasps
 from stableplace.regrasp.placements import PlacementType
-from stableplace.regrasp.scene import Scene
+from stableplace.sim.robot import Scene
 
 INITIAL = 0
 

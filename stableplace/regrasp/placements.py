@@ -20,8 +20,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import angle_between, gravity_direction
-from stableplace.predict import Prediction, placed_object_pose
+from stableplace.predict import Prediction
 
 
 @dataclass(frozen=True)
@@ -143,6 +144,11 @@ def settle_roll(rotation: np.ndarray, axis: np.ndarray, points: np.ndarray, com:
     return float((rolled if start - here > tolerance else angle) % (2 * np.pi))
 
 
+#: A predicted type, and a place target at execution, is turned onto the nearest resting
+#: face of the cloud's hull within this angle (:func:`snap_to_faces`, :func:`turn_onto_face`).
+SNAP_DEG = 8.0
+
+
 def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
                     ) -> list[PlacementType]:
     """The best-scored placement of every predicted type (the paper's choice, Sec. V-B),
@@ -153,8 +159,8 @@ def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in
     best: dict[int, PlacementType] = {}
     copies: dict[int, dict[int, np.ndarray]] = {}
     for placement in prediction.placements:      # sorted by decreasing score
-        rotation, position = placed_object_pose(placement, prediction.centroid,
-                                                rotation_in, position_in)
+        placed = placement.object_pose(Pose(rotation_in, position_in))
+        rotation, position = placed.rotation, placed.translation
         if placement.type not in best:
             best[placement.type] = PlacementType(placement.type, rotation,
                                                  float(position[2]), float(placement.score))
@@ -165,7 +171,7 @@ def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in
             for key in sorted(best)]
 
 
-def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float = 8.0,
+def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float = SNAP_DEG,
                   merge_deg: float = 5.0, drop_unsupported: bool = True
                   ) -> list[PlacementType]:
     """Turn each type onto the nearest resting face of the cloud's convex hull, and merge

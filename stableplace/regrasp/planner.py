@@ -30,9 +30,9 @@ from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
 from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import PlacementType, closest_type, roll_variants
-from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import Support, com_estimate, support_of
 from stableplace.regrasp.tilts import TiltConfig, TiltedPose, tilted_poses
+from stableplace.sim.robot import Scene
 
 INIT_GROUP = "initial"
 #: m: how close the hull of each of the cloud's convex pieces lies to it, when the

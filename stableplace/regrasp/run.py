@@ -28,8 +28,12 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    tilted_releases: bool = True) -> dict:
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.observation import observe
-    from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
-                                          placement_types, run_regrasp)
+    from stableplace.regrasp.task import (
+        RegraspConfig,
+        check_placement_source,
+        placement_types,
+        run_regrasp,
+    )
     # Argument errors first, before seconds of observing and predicting.
     check_placement_source(placements)
     if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
@@ -59,27 +63,9 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     if out is not None:
         write_json_atomic(out, data)
     if report is not None:
+        from stableplace.regrasp.report import write_regrasp_report
         write_regrasp_report(report, obj, cloud, data)
     return data
-
-
-def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
-    """The HTML report of one regrasp: observed cloud, the types planned with, the plan."""
-    import tempfile
-
-    from stableplace.demo import regrasp_section
-    from stableplace.html_report import HtmlReport
-    from stableplace.report_sections import observation_section, timings_section
-    report = HtmlReport(f"stableplace regrasp: {obj.name}")
-    with tempfile.TemporaryDirectory() as images:
-        observation_section(report, cloud, Path(images), str(data.get("input")))
-        report.section("Placement types planned with", "types").table(
-            ["type", "score", "gravity direction (object frame)"],
-            [[t["id"], f"{t['score']:.3f}", " ".join(f"{v:+.2f}" for v in t["down"])]
-             for t in data.get("types", [])])
-        regrasp_section(report, obj, data, Path(images))
-        timings_section(report, data.get("timings", {}))
-        return report.write(path)
 
 
 def _one_thread() -> None:
@@ -109,8 +95,7 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
 
     from stableplace.dataset.storage import write_json_atomic
     from stableplace.parallel import Executor, run_tasks
-    from stableplace.regrasp.experiment import (ExperimentConfig, experiment_objects,
-                                                 summarize)
+    from stableplace.regrasp.experiment import ExperimentConfig, experiment_objects, summarize
     from stableplace.regrasp.task import RegraspConfig, check_placement_source
     if tasks < 1 or per_category < 1:
         raise StableplaceError("--tasks and --per-category must be at least 1")

@@ -17,12 +17,18 @@ from stableplace.errors import StableplaceError
 from stableplace.geometry.rotations import geodesic_distance, gravity_direction
 from stableplace.regrasp.execute import ExecutionConfig, Executor
 from stableplace.regrasp.graph import PlanningError
-from stableplace.regrasp.placements import (PlacementType, flip_type, oracle_types,
-                                            predicted_types, snap_to_faces)
+from stableplace.regrasp.placements import (
+    SNAP_DEG,
+    PlacementType,
+    flip_type,
+    oracle_types,
+    predicted_types,
+    snap_to_faces,
+)
 from stableplace.regrasp.planner import PIECE_TOLERANCE, PlannerConfig, RegraspPlanner
-from stableplace.regrasp.scene import Scene
 from stableplace.regrasp.support import table_contact_points
 from stableplace.sim.rest import RestConfig, settle
+from stableplace.sim.robot import Scene
 
 PLAN_FORMAT = "stableplace-regrasp-plan/1"
 #: De-duplication angle of G's outputs for regrasping (``predict`` uses 10°): the narrow
@@ -52,9 +58,6 @@ REGRASP_MIN_HULL_TIP_DEG = 0.0
 #: budget): the narrow intermediate placements a flip needs, like a T-nut on its long side,
 #: are rare outputs of G and fall out of the first 64.
 REGRASP_MAX_ORIENTATIONS = 256
-#: A predicted type is turned onto the nearest resting face of the cloud's hull within
-#: this angle (:func:`stableplace.regrasp.placements.snap_to_faces`).
-REGRASP_SNAP_DEG = 8.0
 
 
 def regrasp_predict_config(noises: int, seed: int,
@@ -116,7 +119,7 @@ def check_placement_source(source: str) -> str:
 def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: int = 1024,
                     seed: int = 0, pipeline=None,
                     max_orientations: int = REGRASP_MAX_ORIENTATIONS,
-                    snap_deg: float = REGRASP_SNAP_DEG) -> list[PlacementType]:
+                    snap_deg: float = SNAP_DEG) -> list[PlacementType]:
     """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
 
     Predicted types for regrasping differ from ``stableplace predict``'s in four documented
@@ -144,7 +147,7 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
 
 
 def types_from_prediction(prediction, cloud, rotation_in, position_in,
-                          snap_deg: float = REGRASP_SNAP_DEG,
+                          snap_deg: float = SNAP_DEG,
                           score_threshold: float | None = None) -> list[PlacementType]:
     """The prediction's types in the object frame of the observation, each turned onto
     the nearest resting face of the observed cloud's hull within ``snap_deg`` (0: not at

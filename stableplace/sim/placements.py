@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import random_rotations
 from stableplace.objects.rigid import RigidObject
 from stableplace.sim.rest import RestConfig
-from stableplace.sim.stability import check_placement
-from stableplace.sim.world import PhysicsConfig, World, resting_position
+from stableplace.sim.stability import check_placements
+from stableplace.sim.world import PhysicsConfig, resting_position
 
 ORIGIN_RANDOM = 0
 ORIGIN_PERTURBED = 1
@@ -36,7 +37,7 @@ def perturb(rotations: np.ndarray, rng: np.random.Generator,
 def sample_touching_placements(obj: RigidObject, count: int, resting: np.ndarray,
                                rng: np.random.Generator, physics: PhysicsConfig | None = None,
                                rest: RestConfig | None = None) -> dict[str, np.ndarray]:
-    """``count`` placements touching the table, each labelled by :func:`check_placement`.
+    """``count`` placements touching the table, each labelled by :func:`check_placements`.
 
     Args:
         resting: (M, 3, 3) resting orientations to perturb (may be empty: all random then).
@@ -52,18 +53,13 @@ def sample_touching_placements(obj: RigidObject, count: int, resting: np.ndarray
     rotations = np.concatenate([random_part, perturbed_part])
     origin = np.r_[np.full(len(random_part), ORIGIN_RANDOM),
                    np.full(perturbed_count, ORIGIN_PERTURBED)]
-    out = {"rotation": [], "position": [], "stable": [], "angle_change": [],
-           "height_change": []}
-    with World(physics) as world:
-        body = world.add_object(obj)
-        for rotation in rotations:
-            position = resting_position(obj, rotation)
-            result = check_placement(world, body, rotation, position, rest)
-            out["rotation"].append(rotation)
-            out["position"].append(position)
-            out["stable"].append(result.stable)
-            out["angle_change"].append(result.angle_change)
-            out["height_change"].append(result.height_change)
+    positions = [resting_position(obj, rotation) for rotation in rotations]
+    results = check_placements(obj, [Pose(r, t) for r, t in zip(rotations, positions)],
+                               physics, rest)
+    out = {"rotation": rotations, "position": positions,
+           "stable": [r.stable for r in results],
+           "angle_change": [r.angle_change for r in results],
+           "height_change": [r.height_change for r in results]}
     arrays = {key: np.asarray(value) for key, value in out.items()}
     arrays["rotation"] = arrays["rotation"].reshape(-1, 3, 3)
     arrays["position"] = arrays["position"].reshape(-1, 3)

@@ -11,9 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance
+from stableplace.objects.rigid import RigidObject
 from stableplace.sim.rest import RestConfig, settle
-from stableplace.sim.world import Body, World, lowest_point_height
+from stableplace.sim.world import Body, PhysicsConfig, World, lowest_point_height
 
 MAX_ANGLE_CHANGE = np.deg2rad(10.0)
 MAX_HEIGHT_CHANGE = 0.02
@@ -51,3 +53,12 @@ def check_placement(world: World, body: Body, rotation: np.ndarray, position: np
     height = float(abs(world.com_position(body)[2] - com_before[2]))
     stable = settled and angle <= MAX_ANGLE_CHANGE and height <= MAX_HEIGHT_CHANGE
     return StabilityResult(stable, angle, height, final_rotation, final_position, settled)
+
+
+def check_placements(obj: RigidObject, poses: list[Pose], physics: PhysicsConfig | None = None,
+                     rest: RestConfig | None = None) -> list[StabilityResult]:
+    """:func:`check_placement` of each object pose of ``obj``, in one world of its own."""
+    with World(physics) as world:
+        body = world.add_object(obj)
+        return [check_placement(world, body, pose.rotation, pose.translation, rest)
+                for pose in poses]

@@ -8,16 +8,16 @@ PyBullet itself tracks the centre-of-mass frame, and the conversion lives here o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import contextlib
 import os
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
+
 @contextlib.contextmanager
-def _quiet_output(descriptors=(1, 2)):
+def quiet_output(descriptors=(1, 2)):
     """Silence what PyBullet's C code prints on stdout and stderr (its build time, argv[0]):
     it would spoil --json output and one-line error messages."""
     sys.stdout.flush()
@@ -34,7 +34,7 @@ def _quiet_output(descriptors=(1, 2)):
                 os.close(copy)
 
 
-with _quiet_output():
+with quiet_output():
     import pybullet
     from pybullet_utils.bullet_client import BulletClient
 
@@ -88,7 +88,7 @@ class World:
 
     def __init__(self, physics: PhysicsConfig | None = None, gui: bool = False):
         self.physics = physics or PhysicsConfig()
-        with _quiet_output():
+        with quiet_output():
             self.client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self.client.setPhysicsEngineParameter(
             fixedTimeStep=self.physics.timestep,

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -13,13 +12,14 @@ import torch
 
 from stableplace.dataset.storage import MANIFEST, ObjectRecord, object_files, read_object
 from stableplace.errors import DatasetError
+from stableplace.seeding import name_key
 
 #: Share of the training objects held out for validation (by a hash of their names).
 VALIDATION_SHARE = 0.1
 
 
 def is_validation(name: str) -> bool:
-    return (zlib.crc32(name.encode()) % 1000) < VALIDATION_SHARE * 1000
+    return (name_key(name) % 1000) < VALIDATION_SHARE * 1000
 
 
 def load_records(data: Path, split: str = "train") -> tuple[list[ObjectRecord], list[ObjectRecord]]:

@@ -1,4 +1,4 @@
-"""The regrasping scene: one :class:`~stableplace.sim.world.World` with a Franka Panda beside
+"""The robot scene: one :class:`~stableplace.sim.world.World` with a Franka Panda beside
 the table.
 
 Frames (all right-handed, metres):
@@ -26,7 +26,7 @@ import pybullet
 import pybullet_data
 
 from stableplace.geometry.rotations import geodesic_distance, matrix_to_quat, pose_matrix
-from stableplace.sim.world import PhysicsConfig, World, _quiet_output
+from stableplace.sim.world import PhysicsConfig, World, quiet_output
 
 PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
 #: Base beside the table, objects start near the world origin, 0.5 m in front of it: far
@@ -74,7 +74,7 @@ class Scene:
                  base_position=BASE_POSITION):
         self.world = World(physics, gui=gui)
         self.client = self.world.client
-        with _quiet_output():
+        with quiet_output():
             self.robot = self.client.loadURDF(PANDA_URDF, list(base_position),
                                               useFixedBase=True)
         self.base_position = np.asarray(base_position, dtype=float)
