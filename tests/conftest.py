@@ -1,4 +1,4 @@
-"""Shared fixtures: simple solids with known placement types, dropped once per session."""
+"""Shared fixtures: simple solids with known placement types, dropped once per test worker."""
 
 import os
 
@@ -52,19 +52,19 @@ EXPECTED_TYPES = {"box": 3, "cylinder": 2, "hex_nut": 2}
 DROPS = 250
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def solids() -> dict[str, RigidObject]:
     return {name: solid(name, make()) for name, make in SOLIDS.items()}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def dropped(solids):
     """Drop records of each simple solid (seeded), shared by the physics tests."""
     return {name: drop_object(obj, DROPS, np.random.default_rng(7))
             for name, obj in solids.items()}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def tiny_dataset(tmp_path_factory, solids):
     """A two-object dataset (box and hex nut) with observations, for training tests."""
     from stableplace.dataset.build import Recipe, build_dataset, object_specs
@@ -76,7 +76,7 @@ def tiny_dataset(tmp_path_factory, solids):
     return root
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def weights_folder(tiny_dataset, tmp_path_factory):
     """G, R and D trained for two steps: enough to exercise files and the CLI."""
     from stableplace.training.loop import TrainConfig, Trainer
@@ -89,7 +89,7 @@ def weights_folder(tiny_dataset, tmp_path_factory):
     return root
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def mesh_folder(tmp_path_factory):
     """A folder laid out as category/file with OBJ meshes in metres."""
     root = tmp_path_factory.mktemp("meshes")

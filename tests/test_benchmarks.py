@@ -1,6 +1,6 @@
 """The benchmarks are not run by the suite (they print figures, they assert nothing), so a
 rename in the package can break one unnoticed: `bench_type_graph.py` imported a function
-under the name it had before a rename, and nobody ran it until sessions later. Each one
+under the name it had before a rename, and nobody ran it for days. Each one
 must at least import and offer its ``main``."""
 
 import importlib.util

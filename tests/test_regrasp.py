@@ -504,7 +504,7 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
     assert result["success"], result["reason"]
     assert result["steps"] >= 2
     # Flipped by a placement, not by luck: the last step put the part down in the goal
-    # type and it stayed there (until the thirteenth session this test passed with every
+    # type and it stayed there (until 2026-12-15 this test passed with every
     # placement tipping over, the third of them into the goal type).
     last = result["executed"][-1]
     assert last["place"]["type"] == result["goal_type"] and not last["outcome"]["tipped"]

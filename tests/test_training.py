@@ -60,7 +60,7 @@ def test_generator_overfits_two_objects(records, variant):
     them onto a spread of orientations, not onto each target), and one step's loss is one
     draw of noises: compared on the same four draws before and after. (The last step's
     loss against the first's, under half after 120 steps, held on the earlier machines
-    and not on the seventeenth session's, 0.53: one draw of noises.)"""
+    and not on the one of 2026-12-17, 0.53: one draw of noises.)"""
     first, last = overfit("generator", variant, records, steps=160, fixed_draws=4)
     assert last < 0.6 * first
 

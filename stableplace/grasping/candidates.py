@@ -36,7 +36,7 @@ class GraspConfig:
     pairs: int = 160               # antipodal pairs kept, spread out (diverse_subset)
     #: and at most this many of those that fingers reach only from some approaches
     #: (:func:`outermost`, e.g. the walls of a boss on a plate), spread out likewise.
-    #: 0 by default: with 80 (the fourteenth session's flip figures) the oracle T-nut
+    #: 0 by default: with 80 (the flip figures of 2026-12-15) the oracle T-nut
     #: flip of the tests drew other nodes and its part came away with the hand on
     #: release (docs/regrasp.md); 80 is what the random objects' 15 of 36 used.
     partial_pairs: int = 0

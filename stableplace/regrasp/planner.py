@@ -78,7 +78,8 @@ class PlannerConfig:
     #: where every type also gets nodes: 15 cm nearer the robot's base, and 10 cm beyond
     #: it and 15 cm further to its side. The arm reaches a part there with other
     #: approaches: on pybullet_data's random objects the initial placement shared grasps
-    #: with none of the 24–42 nodes at its own xy (docs/regrasp_experiments.md, thirteenth session).
+    #: with none of the 24–42 nodes at its own xy
+    #: (docs/experiments/2026-12-14-flip-experiments.md).
     side_positions: tuple = ((-0.15, 0.0), (0.10, 0.15))
     max_steps: int = 4
     type_paths: int = 6                  # type sequences tried, shortest first

@@ -38,7 +38,7 @@ REGRASP_RESCUE_THRESHOLD = 1.0
 #: may pass through, never a flip goal (a goal D doubts is the rescue's failure above).
 #: The flips of the random objects lack such intermediates: the true types link 015 and
 #: 022, the confident predicted ones do not. With bridges 26 of 35 of their flips, 23 of
-#: 36 without (fifteenth session, docs/regrasp_experiments.md).
+#: 36 without (docs/experiments/2026-12-14-flip-experiments.md).
 REGRASP_BRIDGE_THRESHOLD = 0.5
 REGRASP_BRIDGES = True
 #: ``PredictConfig.min_hull_tip_deg`` for regrasping: off. The planner weighs margins
@@ -94,8 +94,9 @@ class RegraspConfig:
     #: Concave parts as convex pieces, in the simulator (the mesh's pieces,
     #: ``World.add_object(collision="pieces")``) and in planning (the cloud's,
     #: ``PlannerConfig.obstacle_tolerance``), instead of one convex hull in both: fingers
-    #: can then go into a concavity, and meet the part there. On since the fifteenth
-    #: session's flip experiments (random objects 23 of 36, was 15; docs/regrasp_experiments.md).
+    #: can then go into a concavity, and meet the part there. On since the flip
+    #: experiments of 2026-12-15 (random objects 23 of 36, was 15;
+    #: docs/experiments/2026-12-14-flip-experiments.md).
     convex_pieces: bool = True
     #: When no plan through placements reaches the goal type, plan tilted releases into
     #: it as well (:mod:`stableplace.regrasp.tilts`; off: ``PlannerConfig.tilts`` None).
