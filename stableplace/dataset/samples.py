@@ -7,7 +7,7 @@ and a 120 mm pulley. ``scale`` is returned wherever a prediction must be mapped 
 
 Frames: an observation k is a world-frame cloud P of the object at pose (R_obs, t_obs);
 its object-frame cloud is Q = (P − t_obs)·R_obs. A generated rotation R_g acts on the
-centred input, P_g = R_g·(P_in − c) (DESIGN §1), so with the input's object orientation
+centred input, P_g = R_g·(P_in − c) (docs/concepts.md), so with the input's object orientation
 R_in the placed orientation is R_g·R_in, and the ground-truth set is
 {Rz(θ)·R_s·R_inᵀ : R_s resting, θ yaw}.
 """

@@ -1,6 +1,6 @@
 """Placement types: stable poses grouped up to a yaw about world z and a shift in xy.
 
-Two steps (paper Sec. IV-A, DESIGN §1):
+Two steps (paper Sec. IV-A, docs/concepts.md):
 
 1. MeanShift over the object-frame gravity directions u = Rᵀ·(0, 0, −1) of the resting
    poses. u is exactly what a yaw and an xy shift leave unchanged.

@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol (Sec. V-A, DESIGN §5): methods, metrics, tables, figures.
+"""The paper's evaluation protocol (Sec. V-A, docs/concepts.md): methods, metrics, tables, figures.
 
 :mod:`.metrics` — accuracy and diversity of one object's selected placements, d_to;
 :mod:`.hull` — the analytic baselines (quasi-static faces of a convex hull);

@@ -1,7 +1,7 @@
-"""Accuracy, diversity and d_to (paper Sec. V-A, DESIGN §5).
+"""Accuracy, diversity and d_to (paper Sec. V-A, docs/concepts.md).
 
 All comparisons are between object-frame gravity directions u = Rᵀ·(0, 0, −1): the angle
-between two placements' u is their yaw-invariant geodesic distance (DESIGN §1).
+between two placements' u is their yaw-invariant geodesic distance (docs/concepts.md).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def accuracy(stable: list[bool]) -> float:
 
 
 def diversity(found_types: list[int], initial_type: int, type_count: int) -> float | None:
-    """m / (n − 1), DESIGN §5: n ground-truth types, m of them other than the initial one
+    """m / (n − 1), docs/concepts.md: n ground-truth types, m of them other than the initial one
     that a verified placement shows. None for an object with a single type (n − 1 = 0)."""
     if type_count < 2:
         return None

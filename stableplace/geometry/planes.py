@@ -26,7 +26,7 @@ def plane_vector_from_points(point_1: torch.Tensor, point_2: torch.Tensor,
 
     Returns:
         (..., 3) v with x·v = |v|² for every x on the plane. This is v_GT of the refiner when
-        the three contact points are given in the cloud's frame (DESIGN §3).
+        the three contact points are given in the cloud's frame (docs/learning.md).
 
     v = n nᵀ p_1 with n the unit normal; the sign of n cancels, so d ≥ 0 holds without a flip.
 

@@ -53,7 +53,7 @@ def gravity_direction(rotation) -> np.ndarray:
     """Object-frame direction of gravity, u = Rᵀ·(0, 0, −1), for (…, 3, 3) rotations.
 
     Two placements differing only by a yaw about world z and an xy shift have the same u;
-    it therefore names a placement type (DESIGN §1).
+    it therefore names a placement type (docs/concepts.md).
     """
     rotation = np.asarray(rotation, dtype=float)
     return np.einsum("...ji,j->...i", rotation, DOWN)
@@ -62,7 +62,7 @@ def gravity_direction(rotation) -> np.ndarray:
 def angle_between(u1, u2) -> np.ndarray:
     """Angle in radians between unit vectors, broadcasting over leading axes.
 
-    For gravity directions this equals min over yaw θ of d_geo(Rz(θ)·R1, R2) (DESIGN §1).
+    For gravity directions this equals min over yaw θ of d_geo(Rz(θ)·R1, R2) (docs/concepts.md).
     """
     dot = np.sum(np.asarray(u1, dtype=float) * np.asarray(u2, dtype=float), axis=-1)
     return np.arccos(np.clip(dot, -1.0, 1.0))

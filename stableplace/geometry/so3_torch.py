@@ -2,7 +2,7 @@
 
 The torch counterpart of :mod:`stableplace.geometry.rotations`, with the same conventions:
 rotation matrices map the object frame to the world, the world's z axis points up, gravity is
-−z, and the object-frame gravity direction of a rotation R is u = Rᵀ·(0, 0, −1) (DESIGN §1).
+−z, and the object-frame gravity direction of a rotation R is u = Rᵀ·(0, 0, −1) (docs/concepts.md).
 
 Contents:
 
@@ -284,14 +284,14 @@ def _far_rotation(source, cross, cosine, identity):
 
 
 # ----------------------------------------------------------------------------------------------
-# Yaw-invariant distance between placements (DESIGN §1)
+# Yaw-invariant distance between placements (docs/concepts.md)
 # ----------------------------------------------------------------------------------------------
 
 
 def gravity_direction(rotation: torch.Tensor) -> torch.Tensor:
     """Object-frame gravity direction u = Rᵀ·(0, 0, −1) of (..., 3, 3) rotations, (..., 3).
 
-    That is minus the third row of R. It names the placement type (DESIGN §1).
+    That is minus the third row of R. It names the placement type (docs/concepts.md).
     """
     return -rotation[..., 2, :]
 
@@ -299,7 +299,7 @@ def gravity_direction(rotation: torch.Tensor) -> torch.Tensor:
 def yaw_invariant_distance(rotation_a: torch.Tensor, rotation_b: torch.Tensor) -> torch.Tensor:
     """Angle (radians) between the gravity directions of R_a and R_b, shape (...).
 
-    Equals min over yaw θ of d_geo(R_z(θ)·R_a, R_b) (DESIGN §1), i.e. the geodesic distance
+    Equals min over yaw θ of d_geo(R_z(θ)·R_a, R_b) (docs/concepts.md), i.e. the geodesic distance
     once rotations about world z are ignored. atan2 of |u_a × u_b| and u_a·u_b is used for
     accuracy at small angles; like Eq. (1) it is not differentiable where the angle is 0. For
     training use :func:`yaw_invariant_cosine_distance`.

@@ -1,4 +1,4 @@
-"""Quasi-static stable poses of a convex hull on a plane (DESIGN §2).
+"""Quasi-static stable poses of a convex hull on a plane (docs/concepts.md).
 
 Resting on a plane depends only on the convex hull and the centre of mass: a face of the
 hull is a stable pose when the centre of mass projects inside it. trimesh finds those faces

@@ -182,7 +182,7 @@ def chamfer_yaw_invariant_loss(rotations_gen: torch.Tensor, rotations_gt: torch.
     """Yaw-invariant variant: Chamfer with 1 − cos of the angle between gravity directions.
 
     d(k, m) = 1 − u_k·u_m with u = Rᵀ(0, 0, −1), the smooth surrogate of the yaw-invariant
-    distance (DESIGN §1): it ignores rotations about world z, which do not change the
+    distance (docs/concepts.md): it ignores rotations about world z, which do not change the
     placement type, so the generator is not asked to match the arbitrary yaw of the drops.
 
     Shapes as in :func:`chamfer_geodesic_loss`.

@@ -1,7 +1,7 @@
 """Placement types for regrasping, in the object frame, from the predictor or an oracle.
 
 A :class:`PlacementType` is one pose (R, t) of the object resting on the table; every yaw
-about world z and every xy shift of it is the same type (DESIGN §1). Its object-frame
+about world z and every xy shift of it is the same type (docs/concepts.md). Its object-frame
 gravity direction ``down`` = Rᵀ·(0, 0, −1) names it; a predicted type whose clusters the
 cloud shows to be one shape turned (a pin's rolls) also lists the others' directions
 (``symmetric``): the part rests alike in any of them. When the cloud is a body of

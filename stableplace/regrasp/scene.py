@@ -3,7 +3,7 @@ the table.
 
 Frames (all right-handed, metres):
 
-* world: z up, the table is the plane z = 0 (DESIGN §1);
+* world: z up, the table is the plane z = 0 (docs/concepts.md);
 * robot base: the Panda's ``panda_link0``, fixed at :data:`BASE_POSITION`, axes of the world;
 * TCP: the URDF's ``panda_grasptarget`` link, 0.105 m in front of the hand flange, between
   the finger pads. Its z axis is the approach direction (out of the hand, towards the

@@ -1,4 +1,4 @@
-"""The stability criterion of the evaluation protocol (DESIGN §5).
+"""The stability criterion of the evaluation protocol (docs/concepts.md).
 
 A placement is stable when the object, loaded at that pose on the table and simulated
 until it settles, turns by at most 10° and its centre of mass moves up or down by at most
