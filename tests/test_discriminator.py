@@ -1,5 +1,6 @@
 """Discriminator: plane projection against its naive twin, U-Net and ResNet shapes, both
-variants' outputs and gradients, and that each can overfit stable vs tilted boxes."""
+variants' outputs and gradients, their invariance to the order of the points, the planes'
+equivariance to translations, and that each can overfit stable vs tilted boxes."""
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from stableplace.models.discriminator import (
     project_to_planes,
     stability_score,
 )
+from stableplace.models.ops import farthest_point_sample, gather_points
+from stableplace.models.pointnet2 import SetAbstractionSpec
 from stableplace.models.resnet import ResNet18
 from stableplace.models.unet import UNet
 
@@ -156,14 +159,90 @@ def test_stability_score_is_softmax_of_class_one():
     logits = torch.tensor([[0.0, 0.0], [0.0, 10.0], [10.0, 0.0]])
     torch.testing.assert_close(stability_score(logits), logits.softmax(-1)[:, 1])
     assert stability_score(logits)[1] > 0.99 > 0.01 > stability_score(logits)[2]
+    # Two classes: the score is the sigmoid of the logit margin, so it lies in (0, 1),
+    # grows with the stable logit, and a constant added to both logits changes nothing.
+    random = torch.randn(50, 2, generator=seeded(6)) * 4
+    score = stability_score(random)
+    torch.testing.assert_close(score, torch.sigmoid(random[:, 1] - random[:, 0]))
+    torch.testing.assert_close(stability_score(random + torch.randn(50, 1, generator=seeded(7))),
+                               score)
+    assert torch.all((score > 0) & (score < 1))
+    assert torch.all(stability_score(random + torch.tensor([0.0, 0.5])) > score)
 
 
-def test_eval_forward_is_deterministic():
+def spread_placed(generator: torch.Generator, batch: int = 2, points: int = 320,
+                  dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Random placed clouds over the whole normalised object box [-1, 1]² × [0, 2], about
+    80 % object points: sparse enough that no ball of either variant's first level holds
+    more points than it groups (checked where it matters)."""
+    xyz = torch.rand(batch, points, 3, generator=generator, dtype=dtype) * 2
+    xyz = xyz - torch.tensor([1.0, 1.0, 0.0], dtype=dtype)
+    indicator = (torch.rand(batch, points, 1, generator=generator, dtype=dtype) < 0.8)
+    return torch.cat([xyz, indicator.to(dtype)], dim=-1)
+
+
+def first_level(network) -> SetAbstractionSpec:
+    if isinstance(network, PlacementDiscriminator):
+        return network.config.set_abstraction
+    return network.config.pointnet2.set_abstractions[0]
+
+
+@pytest.mark.parametrize("variant", ["ours", "pn2"])
+def test_discriminator_ignores_the_order_of_the_points(variant):
+    """A placed cloud is a set: in eval mode (running batch-norm statistics, no dropout)
+    the logits do not depend on the order of its points, as far as PointNet++ itself
+    does not. Two steps of it do: farthest point sampling starts at point 0 (kept first
+    here), and a ball query keeps the first ``nsample`` points of a ball in index order
+    (every ball here holds fewer, checked). The rest (the sampled centroids, their order,
+    max pooling, the scatter mean onto the planes, later levels) must not."""
     torch.manual_seed(0)
-    network = PlacementDiscriminator().eval()
-    points = random_placed(seeded(1))
+    network = build_discriminator(variant, DiscriminatorConfig.cpu()).eval()
+    points, other = spread_placed(seeded(1)), spread_placed(seeded(4))
+    count = points.shape[1]
+    order = torch.cat([torch.zeros(1, dtype=torch.long),
+                       1 + torch.randperm(count - 1, generator=seeded(2))])
+    spec = first_level(network)
+    xyz = points[..., :3]
+    centres = gather_points(xyz, farthest_point_sample(xyz, spec.npoint))
+    assert int((torch.cdist(centres, xyz) <= spec.radius).sum(-1).max()) <= spec.nsample
     with torch.no_grad():
-        torch.testing.assert_close(network(points), network(points))
+        logits, shuffled = network(points), network(points[:, order])
+        # Not a constant net: another cloud scores otherwise.
+        assert (network(other) - logits).abs().max() > 1e-5
+        if variant == "ours":
+            for plane, permuted in zip(network.feature_planes(points),
+                                       network.feature_planes(points[:, order])):
+                torch.testing.assert_close(permuted, plane, rtol=0, atol=1e-6)
+    torch.testing.assert_close(shuffled, logits, rtol=0, atol=1e-6)
+
+
+def test_feature_planes_follow_a_translation_by_whole_cells():
+    """Set abstraction sees only offsets from each centroid (and the indicator), so a
+    cloud moved by whole cells moves its feature planes by as many cells and leaves their
+    values alone: 2 cells along x and 1 along z shift the xy plane by 2 columns, the xz
+    plane by 2 columns and 1 row, and the yz plane by 1 row. (Bounds of 4 units over 32
+    cells: cells of 1/8, exact in binary; float64 so that no point changes cell by
+    rounding. D as a whole is not translation invariant by design: the planes hold the
+    table's position relative to the object.)"""
+    cell = 0.125
+    config = DiscriminatorConfig(set_abstraction=SetAbstractionSpec(128, 0.25, 16, (16, 16)),
+                                 bounds=((-2.0, 2.0), (-2.0, 2.0), (-0.5, 3.5)))
+    assert all((high - low) / config.resolution == cell for low, high in config.bounds)
+    torch.manual_seed(0)
+    network = PlacementDiscriminator(config).double().eval()
+    points = spread_placed(seeded(3), dtype=torch.float64)
+    moved = points + torch.tensor([2 * cell, 0.0, cell, 0.0], dtype=torch.float64)
+    with torch.no_grad():
+        xy, xz, yz = network.feature_planes(points)
+        moved_xy, moved_xz, moved_yz = network.feature_planes(moved)
+    assert torch.count_nonzero(xy) > 0
+    torch.testing.assert_close(moved_xy[..., :, 2:], xy[..., :, :-2])
+    torch.testing.assert_close(moved_xz[..., 1:, 2:], xz[..., :-1, :-2])
+    torch.testing.assert_close(moved_yz[..., 1:, :], yz[..., :-1, :])
+    # What moved in from the border is empty, and nothing fell off the far border.
+    for plane in (moved_xy[..., :, :2], moved_xz[..., :, :2], moved_xz[..., :1, :],
+                  moved_yz[..., :1, :], xy[..., :, -2:], xz[..., -1:, :], yz[..., -1:, :]):
+        assert torch.count_nonzero(plane) == 0
 
 
 # --- overfitting stable vs tilted boxes ------------------------------------------------------
