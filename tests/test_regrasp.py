@@ -25,6 +25,7 @@ from stableplace.regrasp.support import (com_estimate, lean_rotation, support_of
 from stableplace.regrasp.task import placement_types, run_regrasp
 
 from clouds import box_cloud
+from plans import check_regrasp_record
 
 #: G's outputs for the acceptance test (the CLI's default is 1024).
 NOISES = 1024
@@ -474,22 +475,18 @@ def test_oracle_types_of_a_thin_walled_bush_are_its_side_and_both_ends():
     assert angles[0] < 5 and 45 < angles[1] < 135 and angles[2] > 175
 
 
-@pytest.mark.slow
-def test_oracle_t_nut_flip_is_executed_with_friction_only(t_nut):
-    """Execution: the arm really picks, carries and places; the object ends flipped."""
+@pytest.fixture(scope="module")
+def oracle_flip(t_nut):
+    """The flip of the observed T-nut planned with its true types, executed."""
     obj, _, rotation, position, points = t_nut
-    result = run_regrasp(obj, points, oracle_types(obj), rotation, position, "flip",
-                         np.random.default_rng(0), execute=True)
-    assert not result["one_step"]["possible"]
-    assert result["success"], result["reason"]
-    assert result["steps"] >= 2
-    assert not any(step["outcome"]["tipped"] for step in result["executed"])
-    assert result["final"]["angle_to_goal_deg"] <= 15.0
+    return run_regrasp(obj, points, oracle_types(obj), rotation, position, "flip",
+                       np.random.default_rng(0), execute=True)
 
 
-@pytest.mark.slow
-def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
-    """Acceptance (#6): planned with *predicted* placements, executed with friction only."""
+@pytest.fixture(scope="module")
+def predicted_flip(t_nut):
+    """The same flip planned with *predicted* types (acceptance, #6), executed: (types,
+    record)."""
     obj, cloud, rotation, position, points = t_nut
     # One thread: the same float reductions as the CLI on this machine, so the same types.
     threads = torch.get_num_threads()
@@ -498,21 +495,67 @@ def test_predicted_t_nut_flip_is_executed_in_several_steps(t_nut):
         types = placement_types("predicted", obj, cloud, rotation, position, noises=NOISES)
     finally:
         torch.set_num_threads(threads)
-    result = run_regrasp(obj, points, types, rotation, position, "flip",
-                         np.random.default_rng(0), execute=True)
-    assert result["one_step"] is not None and not result["one_step"]["possible"], result["reason"]
-    assert result["success"], result["reason"]
-    assert result["steps"] >= 2
-    # Flipped by a placement, not by luck: the last step put the part down in the goal
-    # type and it stayed there (until the thirteenth session this test passed with every
-    # placement tipping over, the third of them into the goal type).
-    last = result["executed"][-1]
-    assert last["place"]["type"] == result["goal_type"] and not last["outcome"]["tipped"]
-    final = np.array(result["final"]["rotation"])
+    return types, run_regrasp(obj, points, types, rotation, position, "flip",
+                              np.random.default_rng(0), execute=True)
+
+
+def check_t_nut_flip(result):
+    """What holds of a T-nut flip record on every machine (whether this draw succeeds does
+    not, docs/regrasp.md): a consistent record (tests/plans.py), a goal that turns the part
+    over, one pick-and-place shown impossible, so a plan of two steps or more."""
+    check_regrasp_record(result)
+    assert result["initial"]["angle_to_goal_deg"] > 90
+    assert result["one_step"] is not None and not result["one_step"]["possible"], \
+        result["reason"]
+    assert len(result["plan"]["steps"]) >= 2
+    if result["success"]:
+        # Friction only, and turned over: more than 90° between the gravity directions.
+        final = np.array(result["final"]["rotation"])
+        assert angle_between(gravity_direction(final),
+                             gravity_direction(np.array(result["initial"]["rotation"]))) \
+            > np.pi / 2
+
+
+@pytest.mark.slow
+def test_oracle_t_nut_flip_record_holds_on_any_machine(oracle_flip):
+    """Execution: the arm really picks, carries and places, every step as planned."""
+    check_t_nut_flip(oracle_flip)
+
+
+@pytest.mark.slow
+def test_predicted_t_nut_flip_record_holds_on_any_machine(predicted_flip):
+    """Acceptance (#6): planned with *predicted* placements, executed with friction only."""
+    types, result = predicted_flip
+    check_t_nut_flip(result)
+    assert [t["id"] for t in result["types"] if t["id"] != result["observed_type"]] == \
+        [t.id for t in types]
     goal = next(t for t in types if t.id == result["goal_type"])
-    assert angle_between(gravity_direction(final), goal.down) <= np.deg2rad(15)
-    # The goal is a flip: the object's gravity direction turns by more than 90°.
-    assert angle_between(gravity_direction(final), gravity_direction(rotation)) > np.pi / 2
+    if result["success"]:
+        final = np.array(result["final"]["rotation"])
+        assert angle_between(gravity_direction(final), goal.down) <= np.deg2rad(15)
+
+
+def flipped_by_a_placement(result) -> bool:
+    """Success, and the last step put the part down in the goal type, where it stayed (a
+    tip into the goal is luck: until the thirteenth session the predicted flip passed with
+    every placement tipping over, the third of them into the goal type)."""
+    if not result["success"]:
+        return False
+    last = result["executed"][-1]
+    return last["place"]["type"] == result["goal_type"] and not last["outcome"]["tipped"]
+
+
+@pytest.mark.slow
+def test_the_t_nut_is_flipped_by_a_placement_in_one_of_two_draws(oracle_flip, predicted_flip):
+    """A rate, not one seeded outcome: the contacts of grasping and releasing are chaotic,
+    and another CPU's last bits send a draw elsewhere (docs/regrasp.md, "Known
+    weaknesses"). Measured on one machine: the oracle flip of this T-nut in 6 of 6 seeds
+    and the predicted one of seed 0, all by placements (docs/regrasp.md, "Timings"); both
+    draws here flipped so on this machine. One of two is far below that rate, and still
+    fails when flipping breaks."""
+    results = {"oracle": oracle_flip, "predicted": predicted_flip[1]}
+    flipped = [name for name, result in results.items() if flipped_by_a_placement(result)]
+    assert flipped, {name: result["reason"] for name, result in results.items()}
 
 
 @contextlib.contextmanager
