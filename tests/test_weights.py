@@ -15,7 +15,7 @@ from clouds import box_cloud
 from stableplace import load_pipeline
 from stableplace.dataset.samples import placed_input
 from stableplace.errors import StableplaceError
-from stableplace.models.discriminator import PlacementDiscriminator, PointNet2Discriminator
+from stableplace.models.discriminator import PointNet2Discriminator
 from stableplace.models.generator import OrientationGenerator
 from stableplace.models.refiner import PlacementRefiner
 from stableplace.training.stages import SampleSizes, make_stage
