@@ -550,9 +550,9 @@ def test_the_t_nut_is_flipped_by_a_placement_in_one_of_two_draws(oracle_flip, pr
     """A rate, not one seeded outcome: the contacts of grasping and releasing are chaotic,
     and another CPU's last bits send a draw elsewhere (docs/regrasp.md, "Known
     weaknesses"). Measured on one machine: the oracle flip of this T-nut in 6 of 6 seeds
-    and the predicted one of seed 0, all by placements (docs/regrasp.md, "Timings"); both
-    draws here flipped so on this machine. One of two is far below that rate, and still
-    fails when flipping breaks."""
+    and the predicted one of seed 0 (docs/regrasp.md, "Timings"); the tests this one
+    replaced, which asserted that both draws here flip by a placement, pass on this
+    machine. One of two is far below that rate, and still fails when flipping breaks."""
     results = {"oracle": oracle_flip, "predicted": predicted_flip[1]}
     flipped = [name for name, result in results.items() if flipped_by_a_placement(result)]
     assert flipped, {name: result["reason"] for name, result in results.items()}
