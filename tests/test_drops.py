@@ -124,11 +124,13 @@ def test_a_lying_rivet_rests_although_the_solver_reports_speed():
 
     from stableplace.objects.catalog import make_part
     from stableplace.sim.drops import DropConfig, drop_object
+    # Rates over the 40 drops, not one seeded outcome (contacts go elsewhere on another
+    # machine's last bits). Seeds 0-3 of 40 drops: speeds only settled 33-37, poses all 40.
     rivet = make_part("conventional_rivet", 0, "test")
     speeds_only = DropConfig(rest=replace(DropConfig().rest, still_angle=0.0))
-    assert not drop_object(rivet, 40, np.random.default_rng(0), speeds_only).settled.all()
+    by_speed = drop_object(rivet, 40, np.random.default_rng(0), speeds_only).settled
     records = drop_object(rivet, 40, np.random.default_rng(0), DropConfig())
-    assert records.settled.all()
+    assert records.settled.mean() >= 0.95 and by_speed.sum() < records.settled.sum()
     with World() as world:
         body = world.add_object(rivet)
         for rotation, position in zip(records.stable_rotation, records.stable_position):
