@@ -537,8 +537,8 @@ def test_predicted_t_nut_flip_record_holds_on_any_machine(predicted_flip):
 
 def flipped_by_a_placement(result) -> bool:
     """Success, and the last step put the part down in the goal type, where it stayed (a
-    tip into the goal is luck: until the thirteenth session the predicted flip passed with
-    every placement tipping over, the third of them into the goal type)."""
+    tip into the goal is luck: the predicted flip once passed its test with every
+    placement tipping over, the third of them into the goal type)."""
     if not result["success"]:
         return False
     last = result["executed"][-1]
