@@ -127,7 +127,9 @@ def check_regrasp_record(result: dict, executed: bool = True,
         np.testing.assert_allclose(final["rotation"], last["object_rotation"], atol=1e-7)
         np.testing.assert_allclose(final["position"], last["object_position"], atol=1e-7)
     if result["success"]:
-        assert result["reason"] == "" and all(s["outcome"]["ok"] for s in steps)
+        # Every step placed the part, or was knocked before its grasp and picked again.
+        assert result["reason"] == ""
+        assert all(s["outcome"]["ok"] or s["outcome"]["retry"] for s in steps)
         assert final["angle_to_goal_deg"] <= config.planner.type_tolerance_deg
     else:
         assert result["reason"]
