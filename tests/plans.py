@@ -16,7 +16,7 @@ from stableplace.geometry.rotations import geodesic_distance
 from stableplace.regrasp.graph import INITIAL
 from stableplace.regrasp.placements import PlacementType, flip_type
 from stableplace.regrasp.planner import PlannerConfig
-from stableplace.regrasp.scene import (IK_ANGLE_TOLERANCE, IK_POSITION_TOLERANCE, Scene,
+from stableplace.sim.robot import (IK_ANGLE_TOLERANCE, IK_POSITION_TOLERANCE, Scene,
                                        tcp_pose_for)
 from stableplace.regrasp.task import PLAN_FORMAT, RegraspConfig
 
