@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from stableplace.dataset.storage import write_json_atomic
+from stableplace.io import write_json_atomic
 
 #: Initial placements tried until one is constrained (one pick-and-place cannot flip it).
 MAX_TRIES = 6

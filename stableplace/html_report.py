@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import base64
 import html
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from stableplace.io import write_text_atomic
 
 _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 70em; color: #222; }
@@ -77,9 +77,5 @@ class HtmlReport:
     def write(self, path: Path) -> Path:
         """Write atomically (a reader never sees half a report)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(self.render())
-        os.replace(tmp, path)
+        write_text_atomic(path, self.render())
         return path

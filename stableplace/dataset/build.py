@@ -18,12 +18,12 @@ from tqdm import tqdm
 
 from stableplace import __version__
 from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, OBJECTS_DIR, ObjectRecord,
-                                         object_path,
-                                         read_object, stored_recipe, summarize,
-                                         write_json_atomic, write_object)
+                                         object_path, read_object, stored_recipe, summarize,
+                                         write_object)
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
 from stableplace.errors import DatasetError
 from stableplace.geometry.rotations import matrix_to_quat, rotation_about_z
+from stableplace.io import folder_lock, remove_temporaries, write_json_atomic
 from stableplace.objects.rigid import RigidObject
 from stableplace.parallel import Executor, run_tasks
 from stableplace.sim.drops import DropConfig, drop_object
@@ -208,12 +208,6 @@ def plan_build(root: Path, specs: list[ObjectSpec], recipe: Recipe, overwrite: b
     return todo, done
 
 
-def remove_stale_temporaries(root: Path) -> None:
-    """Delete temporary files a killed build left behind (one build per folder at a time)."""
-    for stale in (Path(root) / OBJECTS_DIR).glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
-
-
 def _listed_entries(root: Path, recipe: Recipe) -> dict[str, dict]:
     """Manifest entries of an existing build of the same recipe whose files are there."""
     manifest = root / MANIFEST
@@ -235,10 +229,21 @@ def build_dataset(root: Path, specs: list[ObjectSpec], recipe: Recipe,
     writes each object file atomically as it arrives and rewrites the manifest after it,
     so the manifest always lists exactly the complete object files, whenever the build is
     interrupted.
+
+    One build at a time per folder: a second one raises :class:`StableplaceError` at once
+    (:func:`stableplace.io.folder_lock`) instead of racing for the manifest.
     """
     root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(root)
+    with folder_lock(root, "built"):
+        return _build_locked(root, specs, recipe, executor, overwrite, show_progress)
+
+
+def _build_locked(root: Path, specs: list[ObjectSpec], recipe: Recipe, executor: Executor,
+                  overwrite: bool, show_progress: bool) -> dict:
+    """:func:`build_dataset`'s work, run while this process holds the folder's lock."""
+    # Safe under the lock: every temporary file here is a killed build's.
+    remove_temporaries(root)
+    remove_temporaries(root / OBJECTS_DIR)
     todo, done = plan_build(root, specs, recipe, overwrite)
     # Objects an earlier build put in the folder stay listed (a build may add categories).
     entries = _listed_entries(root, recipe)

@@ -23,16 +23,14 @@ finished objects.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from stableplace.dataset.storage import (ObjectRecord, object_files, read_object, safe_name,
-                                         write_json_atomic)
+from stableplace.dataset.storage import ObjectRecord, object_files, read_object, safe_name
 from stableplace.geometry.rotations import matrix_to_quat
+from stableplace.io import write_atomic, write_json_atomic
 from stableplace.parallel import Executor, run_tasks
 
 REFINED_DIR = "refined"
@@ -101,15 +99,8 @@ def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count
 
 
 def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # A stream, not a name: np.savez would append ".npz" to the temporary name.
+    write_atomic(path, lambda stream: np.savez(stream, **arrays))
 
 
 _PIPELINE: dict = {}

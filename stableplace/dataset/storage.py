@@ -25,9 +25,7 @@ never leaves a half-written object behind.
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +36,7 @@ import trimesh
 from stableplace.errors import DatasetError
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.rotations import quat_to_matrix
+from stableplace.io import atomic_path
 from stableplace.objects.rigid import RigidObject
 
 FORMAT_VERSION = 2
@@ -110,13 +109,9 @@ def _write_group(group: h5py.Group, arrays: dict[str, np.ndarray]) -> None:
 
 def write_object(path: Path, record: ObjectRecord) -> None:
     """Write ``record`` to ``path`` atomically (temporary file in the same folder, rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
     obj = record.obj
-    try:
-        with h5py.File(tmp_name, "w", track_order=True) as f:
+    with atomic_path(path) as temporary:
+        with h5py.File(temporary, "w", track_order=True) as f:
             attrs = {
                 "format_version": FORMAT_VERSION, "name": obj.name, "category": obj.category,
                 "split": obj.split, "source": obj.source,
@@ -133,10 +128,6 @@ def write_object(path: Path, record: ObjectRecord) -> None:
             for group in GROUPS:
                 _write_group(f.create_group(group), getattr(record, group))
             f.attrs["complete"] = True
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
 
 
 def read_object(path: Path) -> ObjectRecord:
@@ -198,12 +189,3 @@ def summarize(record: ObjectRecord, path: Path) -> dict:
         "types": record.type_summary(),
     }
 
-
-def write_json_atomic(path: Path, data) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1)
-        f.write("\n")
-    os.replace(tmp_name, path)

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from stableplace.dataset.storage import write_json_atomic
 from stableplace.evaluate.methods import METHODS
+from stableplace.io import write_json_atomic
 
 #: Row labels of the tables, in the paper's notation, and the sections they fall into.
 LABELS = {

@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from stableplace.dataset.storage import ObjectRecord, safe_name, write_json_atomic
+from stableplace.dataset.storage import ObjectRecord, safe_name
 from stableplace.evaluate import metrics
 from stableplace.evaluate.methods import MethodRunner, prediction_config
+from stableplace.io import write_json_atomic
 from stableplace.parallel import Executor, run_tasks
 from stableplace.predict import placed_object_pose
 

@@ -9,15 +9,14 @@ except PCD, which holds float32 as PCL's point types expect.
 
 from __future__ import annotations
 
-import os
 import re
-import secrets
 from pathlib import Path
 from typing import BinaryIO, Callable
 
 import numpy as np
 
 from stableplace.geometry.pointcloud import MIN_POINTS, PointCloud, PointCloudError, validate_points
+from stableplace.io import write_atomic
 
 CLOUD_SUFFIXES = (".ply", ".pcd", ".npy", ".xyz")
 
@@ -85,7 +84,7 @@ def write_cloud(cloud: PointCloud, path, binary: bool = True) -> None:
     if not path.parent.is_dir():
         raise PointCloudError(f"{path}: folder {path.parent} does not exist")
     try:
-        _write_atomically(path, lambda stream: writer(cloud, stream, binary))
+        write_atomic(path, lambda stream: writer(cloud, stream, binary))
     except OSError as exc:
         raise PointCloudError(f"{path}: cannot write ({_one_line(exc)})") from exc
 
@@ -113,22 +112,6 @@ def _run_reader(reader: Callable[[Path], RawCloud], path: Path) -> RawCloud:
     except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as exc:
         # np.frombuffer, np.load, float() and int() report corrupt data this way.
         raise PointCloudError(f"{path}: corrupt or truncated file ({_one_line(exc)})") from exc
-
-
-def _write_atomically(path: Path, write: Callable[[BinaryIO], None]) -> None:
-    # os.open with 0o666 lets the umask decide the final permissions, as for a plain open();
-    # tempfile would leave the file at 0o600.
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(descriptor, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
 
 
 def _one_line(exc: BaseException) -> str:

@@ -8,14 +8,13 @@ rejects millimetre models with a hint to pass ``scale=0.001``.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import trimesh
 
 from stableplace.errors import MeshError
+from stableplace.io import write_bytes_atomic
 from stableplace.objects.rigid import RigidObject, prepare_mesh
 
 #: Suffixes read as plain meshes (compared case-insensitively).
@@ -242,23 +241,7 @@ def save_mesh(obj_or_mesh: RigidObject | trimesh.Trimesh, path: str | Path) -> N
     data = mesh.export(file_type=suffix.lstrip("."))
     if isinstance(data, str):
         data = data.encode("utf-8")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomically(target, data)
-
-
-def _write_atomically(target: Path, data: bytes) -> None:
-    """Write ``data`` to ``target`` via a same-folder temporary file and ``os.replace``."""
-    handle, temp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
-                                         suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp_name, target)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(target, data)
 
 
 __all__ = ["MESH_SUFFIXES", "load_object", "load_objects", "save_mesh", "read_mesh_file",

@@ -26,7 +26,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
                    report: Path | None = None, convex_pieces: bool = True,
                    tilted_releases: bool = True) -> dict:
-    from stableplace.dataset.storage import write_json_atomic
+    from stableplace.io import write_json_atomic
     from stableplace.observation import observe
     from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
                                           placement_types, run_regrasp)
@@ -107,7 +107,7 @@ def evaluate_regrasp(objects="test", per_category=2, tasks=1, noises=1024, seed=
     """
     import json
 
-    from stableplace.dataset.storage import write_json_atomic
+    from stableplace.io import write_json_atomic
     from stableplace.parallel import Executor, run_tasks
     from stableplace.regrasp.experiment import (ExperimentConfig, experiment_objects,
                                                  summarize)
