@@ -22,6 +22,9 @@ MIN_POINTS = 32
 MAX_EXTENT_M = 2.0
 #: Below this the cloud is degenerate (or in kilometres).
 MIN_EXTENT_M = 1e-3
+#: No coordinate of a part on a table is this far (m) from the origin; larger ones are a
+#: wrong unit or garbage, and squaring them (the spread check) would overflow.
+MAX_COORDINATE_M = 1e6
 #: Singular-value ratio below which a direction counts as collapsed (line or plane).
 DEGENERATE_RATIO = 1e-3
 #: Normals shorter than this cannot be normalised meaningfully.
@@ -95,12 +98,14 @@ def validate_points(
 
     Raises:
         PointCloudError: one line starting with ``label`` for a non-(N, 3) array, an empty
-            cloud, NaN/inf, too few points, a cloud on a line or a plane, an absurd extent,
-            or normals of the wrong shape, non-finite or of zero length.
+            cloud, NaN/inf, a coordinate beyond ``MAX_COORDINATE_M``, too few points, a
+            cloud on a line or a plane, an absurd extent, or normals of the wrong shape,
+            non-finite or of zero length.
     """
     points = _as_float_array(points, label, "points")
     _check_shape(points, label)
     _check_finite(points, label)
+    _check_magnitude(points, label)
     if len(points) < min_points:
         raise PointCloudError(f"{label}: only {len(points)} points, need at least {min_points}")
     _check_spread(points, label)
@@ -134,6 +139,15 @@ def _check_finite(points: np.ndarray, label: str) -> None:
     if bad_rows:
         raise PointCloudError(
             f"{label}: {bad_rows} of {len(points)} points have NaN or infinite coordinates"
+        )
+
+
+def _check_magnitude(points: np.ndarray, label: str) -> None:
+    largest = float(np.abs(points).max())
+    if largest > MAX_COORDINATE_M:
+        raise PointCloudError(
+            f"{label}: a coordinate is {largest:.3g} m from the origin, more than "
+            f"{MAX_COORDINATE_M:g} m; the cloud is in a wrong unit or corrupt"
         )
 
 
