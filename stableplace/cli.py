@@ -256,7 +256,7 @@ def predict_command(
         _write_predict_report(report, source, cloud, prediction, obj,
                               None if obj is None else (rotation_in, position_in), stable)
     if out is not None:
-        from stableplace.dataset.storage import write_json_atomic
+        from stableplace.io import write_json_atomic
         write_json_atomic(out, data)
     if as_json:
         _print_json(data)
@@ -373,8 +373,8 @@ def train_command(
     if threads > 0:
         torch.set_num_threads(threads)
 
-    from stableplace.training.loop import TrainConfig, Trainer
-    from stableplace.training.stages import SampleSizes
+    from stableplace.training.checkpoints import SampleSizes, TrainConfig
+    from stableplace.training.loop import Trainer
     config = TrainConfig(stage=stage, variant=variant, preset=preset, epochs=epochs,
                          steps_per_epoch=steps_per_epoch, batch_size=batch_size,
                          learning_rate=learning_rate, checkpoint_every=checkpoint_every,

@@ -15,6 +15,7 @@ from pathlib import Path
 from torch import nn
 
 from stableplace.errors import StableplaceError
+from stableplace.training.checkpoints import load_model
 
 BUNDLED = Path(__file__).resolve().parent / "data" / "weights"
 
@@ -48,7 +49,6 @@ def load_pipeline(weights: Path | None = None, device: str = "cpu",
         generator, discriminator: which sub-folders to use, e.g. ``generator_cd`` or
             ``discriminator_pn2`` for the paper's baselines.
     """
-    from stableplace.training.loop import load_model
     folders = {role: weight_folder(name, weights) for role, name in
                (("generator", generator), ("refiner", "refiner"),
                 ("discriminator", discriminator))}

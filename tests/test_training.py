@@ -11,7 +11,7 @@ import torch
 
 from stableplace.dataset.storage import object_files, read_object
 from stableplace.errors import StableplaceError
-from stableplace.training.loop import load_model
+from stableplace.training.checkpoints import load_model
 from stableplace.training.stages import SampleSizes, make_stage
 
 SIZES = SampleSizes(points=256, targets=16, noises=16, plane_side=8, jitter=0.0)

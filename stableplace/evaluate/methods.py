@@ -28,6 +28,7 @@ from stableplace.evaluate import hull
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.predict import (Pipeline, Placement, PredictConfig, gravity_directions,
                                  prefer_higher_score, prune_orientations)
+from stableplace.training.checkpoints import load_model
 from stableplace.weights import LearnedStages, weight_folder
 
 METHODS = ("ours", "g_random", "g_cd", "g_l2g", "no_refine", "d_pn2", "d_random",
@@ -80,7 +81,6 @@ class MethodRunner:
 
     def __init__(self, methods: list[str], weights: Path | None = None,
                  config: PredictConfig | None = None, select: int = 10, device: str = "cpu"):
-        from stableplace.training.loop import load_model
         self.methods = check_methods(methods)
         self.config = config or PredictConfig()
         self.select = select

@@ -16,51 +16,22 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from stableplace.errors import StableplaceError
+from stableplace.io import write_text_atomic
+from stableplace.training.checkpoints import (CHECKPOINT, CONFIG, WEIGHTS, TrainConfig,
+                                              load_model, load_tensors, load_weights,
+                                              save_atomic)
 from stableplace.training.data import StageSamples, data_fingerprint, load_records
-from stableplace.training.stages import PRESETS, SampleSizes, make_stage
+from stableplace.training.stages import make_stage
 
-
-@dataclass(frozen=True)
-class TrainConfig:
-    stage: str
-    variant: str = "ours"
-    preset: str = "cpu"
-    epochs: int = 20
-    steps_per_epoch: int = 200
-    batch_size: int = 16
-    learning_rate: float = 1e-3
-    weight_decay: float = 0.0
-    validation_batches: int = 8
-    checkpoint_every: int = 50
-    seed: int = 0
-    device: str = "cpu"
-    sizes: SampleSizes = field(default_factory=SampleSizes)
-    init_from: str | None = None      # a trained folder of the same stage to start from
-
-    def __post_init__(self):
-        if self.preset not in PRESETS:
-            raise StableplaceError(f"unknown preset {self.preset!r}; known: {', '.join(PRESETS)}")
-        if min(self.epochs, self.steps_per_epoch, self.batch_size) < 1:
-            raise StableplaceError("epochs, steps per epoch and batch size must be positive")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> TrainConfig:
-        data = dict(data)
-        data["sizes"] = SampleSizes(**data.get("sizes", {}))
-        return cls(**data)
+__all__ = ["TrainConfig", "Trainer", "load_model", "plot_losses"]
 
 
 def _collate(items: list[dict]) -> dict[str, torch.Tensor]:
@@ -79,17 +50,6 @@ def _batches(dataset: StageSamples, batch_size: int, first: int, count: int,
 
 def _to(batch: dict, device: torch.device) -> dict:
     return {key: value.to(device) for key, value in batch.items()}
-
-
-def _atomic_save(obj, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _check_device(name: str) -> torch.device:
@@ -148,26 +108,32 @@ class Trainer:
                 "model": asdict(model_config) if model_config is not None else None,
                 "training_objects": [r.obj.name for r in self.train_samples.records],
                 "validation_objects": [r.obj.name for r in self.val_samples.records]}
-        (self.out / "config.json").write_text(json.dumps(info, indent=1, default=list) + "\n")
+        write_text_atomic(self.out / CONFIG, json.dumps(info, indent=1, default=list) + "\n")
 
     def _checkpoint(self) -> None:
-        _atomic_save({"model": self.model.state_dict(),
-                      "optimiser": self.optimiser.state_dict(), "step": self.step,
-                      "generator": self.generator.get_state(),
-                      "fingerprint": self.fingerprint,
-                      "config": self.config.to_dict()}, self.out / "checkpoint.pt")
+        # Tensors and plain values only (the RNG state is a uint8 tensor, the config a
+        # dict), so that _resume loads it with weights_only=True.
+        save_atomic({"model": self.model.state_dict(),
+                     "optimiser": self.optimiser.state_dict(), "step": self.step,
+                     "generator": self.generator.get_state(),
+                     "fingerprint": self.fingerprint,
+                     "config": self.config.to_dict()}, self.out / CHECKPOINT)
 
     def _resume(self) -> None:
-        path = self.out / "checkpoint.pt"
+        path = self.out / CHECKPOINT
         if not path.is_file():
             return
-        state = torch.load(path, map_location=self.device, weights_only=False)
+        state = load_tensors(path, self.device)
+        if not isinstance(state, dict) or not {"config", "fingerprint", "model", "optimiser",
+                                               "generator", "step"} <= set(state):
+            raise StableplaceError(f"{path}: not a stableplace training checkpoint; use "
+                                   "another --out folder")
         if state["config"] != self.config.to_dict():
             raise StableplaceError(f"{path} was written by another training configuration; "
                                    "use another --out folder")
         if state["fingerprint"] != self.fingerprint:
             raise StableplaceError(f"{path} was trained on other data; use another --out folder")
-        self.model.load_state_dict(state["model"])
+        load_weights(self.model, state["model"], path, f"the {self.config.stage} trained here")
         self.optimiser.load_state_dict(state["optimiser"])
         self.generator.set_state(state["generator"])
         self.step = state["step"]
@@ -248,7 +214,7 @@ class Trainer:
                          "seconds": time.perf_counter() - started, **last_val})
             self._save_point(rows)
         if self.is_main:
-            _atomic_save(self.model.state_dict(), self.out / "model.pt")
+            save_atomic(self.model.state_dict(), self.out / WEIGHTS)
             plot_losses(self.out / "log.csv", self.out / "loss.png")
         return last_val or self.validate()
 
@@ -274,15 +240,3 @@ def plot_losses(log: Path, out: Path) -> None:
     fig.savefig(out)
     plt.close(fig)
 
-
-def load_model(folder: Path, device: str = "cpu"):
-    """The trained model of an output folder, rebuilt from the ``config.json`` beside it."""
-    folder = Path(folder)
-    config_path, weights = folder / "config.json", folder / "model.pt"
-    if not config_path.is_file() or not weights.is_file():
-        raise StableplaceError(f"{folder}: no trained model (config.json and model.pt)")
-    config = TrainConfig.from_dict(json.loads(config_path.read_text())["train"])
-    stage = make_stage(config.stage, config.variant, config.sizes)
-    model = stage.build_model(config.preset)
-    model.load_state_dict(torch.load(weights, map_location=device, weights_only=True))
-    return model.to(device).eval(), config

@@ -7,8 +7,6 @@ yaw-invariant loss for G; D_PN2 for D.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import nn
@@ -17,24 +15,11 @@ from stableplace.dataset import samples
 from stableplace.errors import StableplaceError
 from stableplace.geometry.so3_torch import yaw_invariant_distance
 from stableplace.models import losses
-from stableplace.models.generator import GeneratorConfig, OrientationGenerator
-from stableplace.models.refiner import PlacementRefiner, RefinerConfig
+# SampleSizes and PRESETS are re-exported: they are the stages' settings, defined beside
+# TrainConfig so that loading a model needs no dataset code.
+from stableplace.training.checkpoints import PRESETS, SampleSizes, build_model
 
-PRESETS = ("cpu", "paper")
-
-
-@dataclass(frozen=True)
-class SampleSizes:
-    """Sizes of one training sample."""
-
-    points: int = 1024        # points per input cloud
-    targets: int = 64         # ground-truth rotations per G sample
-    noises: int = 64          # generated rotations per G sample while training
-    plane_side: int = 16      # table grid of D's input (side × side points)
-    jitter: float = 0.002     # Gaussian point noise, share of the object's extent
-    refined_share: float = 0.0  # D: share of samples from R's labelled outputs, if stored
-    hull_share: float = 0.0     # D: share of samples from the labelled hull poses, if stored
-    hull_balanced: bool = False  # D: hull samples half stable, half not (labelled_pick)
+__all__ = ["PRESETS", "STAGES", "SampleSizes", "make_stage"]
 
 
 class GeneratorStage:
@@ -48,7 +33,7 @@ class GeneratorStage:
         self.variant, self.sizes = variant, sizes
 
     def build_model(self, preset: str) -> nn.Module:
-        return OrientationGenerator(getattr(GeneratorConfig, preset)())
+        return build_model(self.name, self.variant, preset)
 
     def make_sample(self, record, rng: np.random.Generator) -> dict:
         return samples.generator_sample(record, rng, self.sizes.points, self.sizes.targets,
@@ -85,7 +70,7 @@ class RefinerStage:
         self.variant, self.sizes = variant, sizes
 
     def build_model(self, preset: str) -> nn.Module:
-        return PlacementRefiner(getattr(RefinerConfig, preset)())
+        return build_model(self.name, self.variant, preset)
 
     def make_sample(self, record, rng: np.random.Generator) -> dict:
         return samples.refiner_sample(record, rng, self.sizes.points, jitter=self.sizes.jitter)
@@ -114,8 +99,7 @@ class DiscriminatorStage:
         self.variant, self.sizes = variant, sizes
 
     def build_model(self, preset: str) -> nn.Module:
-        from stableplace.models.discriminator import DiscriminatorConfig, build_discriminator
-        return build_discriminator(self.variant, getattr(DiscriminatorConfig, preset)())
+        return build_model(self.name, self.variant, preset)
 
     def make_sample(self, record, rng: np.random.Generator) -> dict:
         return samples.discriminator_sample(record, rng, self.sizes.points,
