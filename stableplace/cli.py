@@ -1,7 +1,10 @@
 """The ``stableplace`` command line.
 
 Every user error is one line on stderr (``error: …``) and exit status 2; see
-:mod:`stableplace.errors`.
+:mod:`stableplace.errors`. Output paths are checked before any long work
+(:mod:`stableplace.io`). Conventions: choices are typed (help lists them), lists are
+comma-separated (``--categories a,b``), counts are positive. Old option spellings stay
+accepted as hidden aliases for one release (``_alias``).
 """
 
 from __future__ import annotations
@@ -10,28 +13,65 @@ import json
 import signal
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 
+from stableplace import __version__
 from stableplace.errors import StableplaceError
+from stableplace.io import check_output_file, check_output_folder
+from stableplace.objects.spec import split_list
 from stableplace.parallel import Executor
 
-app = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
+# Plain help (no rich markup): "[ray]" in a help text stays visible, flags read as flags.
+_TYPER = {"rich_markup_mode": None}
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, **_TYPER,
                   help="Diverse stable placements of rigid objects on a plane, and regrasping.")
-objects_app = typer.Typer(help="The procedural mechanical-part catalog.")
-dataset_app = typer.Typer(help="Ground-truth datasets from random drops in PyBullet.")
+objects_app = typer.Typer(help="The procedural mechanical-part catalog.", **_TYPER)
+dataset_app = typer.Typer(help="Ground-truth datasets from random drops in PyBullet.", **_TYPER)
 app.add_typer(objects_app, name="objects")
 app.add_typer(dataset_app, name="dataset")
+
+Split = Literal["train", "test"]
+SplitOrAll = Literal["train", "test", "all"]
+ExecutorKind = Literal["process", "ray"]
+PlacementSource = Literal["predicted", "oracle"]
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(f"stableplace {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", is_eager=True,
+                                       callback=_show_version,
+                                       help="Print the version and exit.")):
+    """Diverse stable placements of rigid objects on a plane, and regrasping."""
 
 
 def _print_json(data) -> None:
     typer.echo(json.dumps(data, indent=1))
 
 
+def _alias(spelling: str, now: str):
+    """A hidden old spelling of an option (now ``now``), accepted for one release."""
+    return typer.Option(None, spelling, hidden=True, help=f"Old spelling of {now}.")
+
+
+def _check_positive(**counts: int) -> None:
+    """Counts given on the command line must be at least 1 (names: ``per_object`` →
+    ``--per-object``)."""
+    for name, value in counts.items():
+        if value < 1:
+            raise StableplaceError(f"--{name.replace('_', '-')} must be a positive integer, "
+                                   f"got {value}")
+
+
 # -- objects ------------------------------------------------------------------------------
 @objects_app.command("list")
-def objects_list(split: Optional[str] = typer.Option(None, help="train, test or all"),
+def objects_list(split: Optional[SplitOrAll] = typer.Option(None, help="Only this split."),
                  as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")):
     """List the catalog's categories, their splits and parameter ranges."""
     from stableplace.objects.catalog import describe
@@ -47,11 +87,12 @@ def objects_list(split: Optional[str] = typer.Option(None, help="train, test or 
 @objects_app.command("make")
 def objects_make(category: str = typer.Argument(..., help="Catalog category, e.g. t_nut."),
                  seed: int = typer.Option(0, help="Instance seed."),
-                 split: str = typer.Option("train", help="Parameter ranges: train or test."),
+                 split: Split = typer.Option("train", help="Parameter ranges."),
                  out: Path = typer.Option(..., "-o", "--out", help="OBJ, STL or PLY file.")):
     """Make one catalog part and write its mesh (metres)."""
     from stableplace.objects.catalog import make_part
     from stableplace.objects.meshio import save_mesh
+    check_output_file(out)
     part = make_part(category, seed, split)
     save_mesh(part, out)
     typer.echo(f"{part.name}: {len(part.mesh.faces)} faces, extent {part.extent * 1000:.1f} mm,"
@@ -71,51 +112,56 @@ def _executor_option():
                                         "pip install 'stableplace[ray]').")
 
 
+def _per_category_option(default: int, help: str):
+    return typer.Option(default, "--per-category", help=help)
+
+
 def _address_option():
     return typer.Option(None, help="--executor ray: address of a running cluster ('auto' "
                                    "or HOST:PORT); default: start a local instance.")
 
 
-def _split_list(text: Optional[str]) -> Optional[list[str]]:
-    return [t.strip() for t in text.split(",") if t.strip()] if text else None
-
-
 @dataset_app.command("build")
 def dataset_build(
         out: Path = typer.Option(..., "-o", "--out", help="Dataset folder (created)."),
-        split: str = typer.Option("train", help="Catalog split: train, test or all."),
+        split: SplitOrAll = typer.Option("train", help="Catalog split."),
         categories: Optional[str] = typer.Option(None, help="Comma-separated categories."),
-        objects_per_category: int = typer.Option(11, help="Catalog instances per category."),
+        per_category: int = _per_category_option(11, "Catalog instances per category."),
         first_seed: int = typer.Option(0, help="Catalog seed of each category's first "
                                                "instance (e.g. 11: parts the default "
                                                "training set does not have)."),
-        meshes: Optional[list[Path]] = typer.Option(
-            None, help="Mesh/URDF files or category folders instead of the catalog."),
+        meshes: Optional[list[str]] = typer.Option(
+            None, help="Comma-separated mesh/URDF files or category folders instead of "
+                       "the catalog."),
         scale: float = typer.Option(1.0, help="Scale applied to --meshes (0.001 for mm)."),
         drops: int = typer.Option(1000, help="Random drops per object (paper: 1000)."),
-        placements: int = typer.Option(200, help="Touching placements per object for D."),
+        touching: int = typer.Option(200, help="Touching placements per object for D."),
         observations: int = typer.Option(4, help="Observed clouds per object, in stable "
                                                  "initial placements cycling through types."),
         seed: int = typer.Option(0, help="Simulation seed."),
         workers: int = _workers_option(),
-        executor: str = _executor_option(),
+        executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
         overwrite: bool = typer.Option(False, help="Rebuild finished objects."),
-        quiet: bool = typer.Option(False, help="No progress bar.")):
+        quiet: bool = typer.Option(False, help="No progress bar."),
+        old_per_category: Optional[int] = _alias("--objects-per-category", "--per-category"),
+        old_touching: Optional[int] = _alias("--placements", "--touching")):
     """Drop objects in PyBullet and store their placements and types, one HDF5 file each."""
     from stableplace.dataset.build import Recipe, build_dataset, catalog_specs, object_specs
-    if drops < 1 or min(placements, observations, first_seed) < 0 or \
-            min(workers, objects_per_category) < 1:
-        raise StableplaceError("--drops, --workers and --objects-per-category must be "
-                               "positive, --placements, --observations and --first-seed "
-                               "not negative")
+    per_category = per_category if old_per_category is None else old_per_category
+    touching = touching if old_touching is None else old_touching
+    _check_positive(drops=drops, workers=workers, per_category=per_category)
+    if min(touching, observations, first_seed) < 0:
+        raise StableplaceError("--touching, --observations and --first-seed must not be "
+                               "negative")
     run_on = Executor(executor, workers, address)
+    check_output_folder(out)
     if meshes:
         from stableplace.objects.meshio import load_objects
-        specs = object_specs(load_objects(list(meshes), scale=scale))
+        specs = object_specs(load_objects(split_list(meshes), scale=scale))
     else:
-        specs = catalog_specs(split, objects_per_category, _split_list(categories), first_seed)
-    recipe = Recipe(drops=drops, placements=placements, observations=observations, seed=seed)
+        specs = catalog_specs(split, per_category, split_list(categories) or None, first_seed)
+    recipe = Recipe(drops=drops, placements=touching, observations=observations, seed=seed)
     manifest = build_dataset(out, specs, recipe, run_on,
                              overwrite=overwrite, show_progress=not quiet)
     typer.echo(f"{len(manifest['objects'])} objects in {out}")
@@ -129,7 +175,7 @@ def dataset_label_refined(
         per_object: int = typer.Option(32, help="Refined placements labelled per object."),
         seed: int = typer.Option(0, help="Seed."),
         workers: int = _workers_option(),
-        executor: str = _executor_option(),
+        executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Label R's own outputs on training objects by simulation: D's hard negatives."""
@@ -146,7 +192,7 @@ def dataset_label_hull(
                                                 "object."),
         seed: int = typer.Option(0, help="Seed (which observation)."),
         workers: int = _workers_option(),
-        executor: str = _executor_option(),
+        executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bar.")):
     """Label the stable poses of the observed cloud's hull (the predictor's hull proposals)
@@ -159,8 +205,7 @@ def _label_candidates(data: Path, weights: Optional[Path], per_object: int, seed
                       workers: int, executor: str, address: Optional[str], quiet: bool,
                       source: str) -> None:
     from stableplace.dataset.refined import SOURCES, label_dataset
-    if min(per_object, workers) < 1:
-        raise StableplaceError("--per-object and --workers must be positive")
+    _check_positive(per_object=per_object, workers=workers)
     run_on = Executor(executor, workers, address)
     if not (data / "manifest.json").is_file():
         raise StableplaceError(f"{data}: not a stableplace dataset folder (no manifest.json)")
@@ -191,21 +236,26 @@ def dataset_info(path: Path = typer.Argument(..., help="Dataset folder or object
 # -- observe ------------------------------------------------------------------------------
 @app.command("observe")
 def observe_command(
-        source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF file."),
+        source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF file, or a "
+                                                "catalog part category[:seed]."),
         out: Path = typer.Option(..., "-o", "--out", help="Cloud file: .ply, .pcd, .npy, .xyz"),
         placement: str = typer.Option("initial", help="'initial' or a placement type id."),
         views: int = typer.Option(6, help="Depth cameras around and above the object."),
-        noise: bool = typer.Option(False, help="Apply the depth-noise model."),
+        depth_noise: bool = typer.Option(False, help="Apply the depth-noise model."),
         seed: int = typer.Option(0, help="Seed of placement, cameras and noise."),
-        scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres).")):
+        scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
+        old_noise: bool = typer.Option(False, "--noise", hidden=True,
+                                       help="Old spelling of --depth-noise.")):
     """Observe an object resting on the table with simulated depth cameras."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, write_cloud
     from stableplace.observation import observe
     if out.suffix.lower() not in CLOUD_SUFFIXES:
         raise StableplaceError(f"{out}: unsupported cloud format; use one of "
                                f"{', '.join(CLOUD_SUFFIXES)}")
-    cloud, rotation, position = observe(source, placement, views=views, noise=noise,
-                                        seed=seed, scale=scale)
+    check_output_file(out)
+    cloud, rotation, position = observe(source, placement, views=views,
+                                        noise=depth_noise or old_noise, seed=seed,
+                                        scale=scale)
     write_cloud(cloud, out)
     typer.echo(f"{len(cloud)} points from {views} views -> {out}")
 
@@ -213,8 +263,11 @@ def observe_command(
 # -- predict ------------------------------------------------------------------------------
 @app.command("predict")
 def predict_command(
-        source: Path = typer.Argument(..., help="Point cloud (.ply .pcd .npy .xyz) or mesh/URDF."),
-        out: Optional[Path] = typer.Option(None, "-o", "--out", help="placements.json"),
+        source: Path = typer.Argument(..., help="Point cloud (.ply .pcd .npy .xyz), or a "
+                                                "mesh/URDF or catalog part category[:seed] "
+                                                "to observe."),
+        out: Optional[Path] = typer.Option(None, "-o", "--out", help="placements.json "
+                                           "(without it, the result is printed)."),
         weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
                                                           "(default: the bundled weights)."),
         noises: int = typer.Option(1024, help="Orientations generated by G."),
@@ -228,6 +281,10 @@ def predict_command(
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
     from stableplace.predict import Pipeline, PredictConfig, verify as verify_placements
     from stableplace.weights import load_pipeline
+    _check_positive(noises=noises)
+    for path in (out, report):
+        if path is not None:
+            check_output_file(path, "-o" if path is out else "--report")
     obj = rotation_in = position_in = None
     if source.suffix.lower() in CLOUD_SUFFIXES:
         if verify:
@@ -235,8 +292,9 @@ def predict_command(
                                    "shape to simulate)")
         cloud = read_cloud(source)
     else:
-        from stableplace.observation import as_object, observe
-        obj = as_object(source, scale)
+        from stableplace.objects.spec import resolve_object
+        from stableplace.observation import observe
+        obj = resolve_object(source, scale)
         cloud, rotation_in, position_in = observe(obj, seed=seed)
     stages = load_pipeline(weights)
     config = PredictConfig(noises=noises, seed=seed, score_threshold=threshold)
@@ -260,9 +318,19 @@ def predict_command(
         write_json_atomic(out, data)
     if as_json:
         _print_json(data)
-    else:
-        typer.echo(f"{len(prediction.placements)} placements in {len(data['types'])} types"
-                   + (f" -> {out}" if out else ""))
+        return
+    if out is None:
+        _print_types_table(data["types"])
+    typer.echo(f"{len(prediction.placements)} placements in {len(data['types'])} types"
+               + (f" -> {out}" if out else ""))
+
+
+def _print_types_table(types: list[dict]) -> None:
+    """The placement types of a prediction, best first: what ``predict`` shows without -o."""
+    typer.echo(f"{'type':>4} {'count':>5} {'score':>6}  gravity direction (input frame)")
+    for t in types:
+        down = " ".join(f"{v:+.3f}" for v in t["down"])
+        typer.echo(f"{t['id']:>4} {t['count']:>5} {t['score']:6.3f}  {down}")
 
 
 def _write_predict_report(path: Path, source: Path, cloud, prediction, obj, pose_in,
@@ -284,14 +352,15 @@ def _write_predict_report(path: Path, source: Path, cloud, prediction, obj, pose
 @app.command("evaluate")
 def evaluate_command(
         objects: list[str] = typer.Option(["test"], help="'test' (the catalog's unseen "
-                                          "split), a dataset folder, or mesh files/folders."),
+                                          "split), a dataset folder, or comma-separated "
+                                          "mesh files/folders."),
         out: Path = typer.Option(..., "-o", "--out", help="Output folder."),
         methods: str = typer.Option("all", help="Comma-separated methods (ours, g_random, "
                                     "g_cd, g_l2g, no_refine, d_pn2, d_random, hull_cloud, "
                                     "hull_mesh) or 'all'."),
         select: int = typer.Option(10, help="Placements selected per object and method."),
         noises: int = typer.Option(1024, help="Orientations generated by G."),
-        objects_per_category: int = typer.Option(9, help="Test-split instances per category."),
+        per_category: int = _per_category_option(9, "Test-split instances per category."),
         weights: Optional[Path] = typer.Option(None, help="Folder of trained networks "
                                                           "(default: the bundled weights)."),
         seed: int = typer.Option(0, help="Seed of the initial placements and the noises."),
@@ -299,25 +368,24 @@ def evaluate_command(
             None, help="Stable poses of the cloud's hull that D also scores (default: the "
                        "pipeline's 32; 0: G's candidates alone, the paper's pipeline)."),
         workers: int = _workers_option(),
-        executor: str = _executor_option(),
+        executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
         quiet: bool = typer.Option(False, help="No progress bars."),
-        as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON.")):
+        as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON."),
+        old_per_category: Optional[int] = _alias("--objects-per-category", "--per-category")):
     """The paper's evaluation: accuracy and diversity of every method on unseen objects."""
-    from stableplace.evaluate.methods import check_methods
+    from stableplace.evaluate.methods import METHODS, check_methods
     from stableplace.evaluate.objects import ground_truth
     from stableplace.evaluate.report import write_report
     from stableplace.evaluate.run import EvaluationConfig, evaluate_objects
-    from stableplace.evaluate.methods import METHODS
-    chosen = check_methods(list(METHODS) if methods == "all" else
-                           [m.strip() for m in methods.split(",") if m.strip()])
-    if min(select, noises, workers, objects_per_category) < 1:
-        raise StableplaceError("--select, --noises, --workers and --objects-per-category "
-                               "must be positive")
+    chosen = check_methods(list(METHODS) if methods == "all" else split_list(methods))
+    per_category = per_category if old_per_category is None else old_per_category
+    _check_positive(select=select, noises=noises, workers=workers, per_category=per_category)
     if hull_proposals is not None and hull_proposals < 0:
         raise StableplaceError("--hull-proposals must be 0 or more")
     run_on = Executor(executor, workers, address)
-    records = ground_truth(objects, out / "ground_truth", objects_per_category,
+    check_output_folder(out)
+    records = ground_truth(split_list(objects), out / "ground_truth", per_category,
                            executor=run_on, show_progress=not quiet)
     config = EvaluationConfig(tuple(chosen), select, noises, seed,
                               str(weights) if weights else None, hull_proposals)
@@ -338,13 +406,15 @@ def evaluate_command(
 # -- train --------------------------------------------------------------------------------
 @app.command("train")
 def train_command(
-        stage: str = typer.Argument(..., help="generator, refiner or discriminator"),
+        stage: Literal["generator", "refiner", "discriminator"] = typer.Argument(
+            ..., help="The stage to train."),
         data: Path = typer.Option(..., help="Dataset folder (stableplace dataset build)."),
         out: Path = typer.Option(..., "-o", "--out", help="Output folder (resumes if it "
                                                           "holds a checkpoint)."),
-        variant: str = typer.Option("ours", help="generator: ours, cd, l2g, yaw; "
-                                                 "discriminator: ours, pn2"),
-        preset: str = typer.Option("cpu", help="cpu (2 cores, about an hour) or paper (GPU)"),
+        variant: Literal["ours", "cd", "l2g", "yaw", "pn2"] = typer.Option(
+            "ours", help="generator: ours, cd, l2g, yaw; discriminator: ours, pn2."),
+        preset: Literal["cpu", "paper"] = typer.Option(
+            "cpu", help="cpu (2 cores, about an hour) or paper (GPU)."),
         epochs: int = typer.Option(20, help="Epochs."),
         steps_per_epoch: int = typer.Option(200, help="Optimiser steps per epoch."),
         batch_size: int = typer.Option(16, help="Samples per step."),
@@ -368,6 +438,7 @@ def train_command(
     """Train one stage (or a baseline variant) on a dataset."""
     if min(refined_share, hull_share) < 0 or refined_share + hull_share > 1:
         raise StableplaceError("--refined-share and --hull-share must be ≥ 0 and sum to ≤ 1")
+    check_output_folder(out)
     import torch
     from tqdm import tqdm
     if threads > 0:
@@ -418,21 +489,33 @@ TILTS_HELP = ("When no plan through placements reaches the goal type, let the pa
 @app.command("regrasp")
 def regrasp_command(
         source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF, or a catalog "
-                                                "category (e.g. t_nut, a test part)."),
-        out: Path = typer.Option(..., "-o", "--out", help="plan.json"),
+                                                "part category[:seed] (e.g. t_nut, a test "
+                                                "part)."),
+        out: Optional[Path] = typer.Option(None, "-o", "--out", help="plan.json (optional "
+                                           "with --json)."),
         goal: str = typer.Option("flip", help="'flip' or a predicted placement type id."),
         execute: bool = typer.Option(False, help="Execute the plan in simulation."),
         gui: bool = typer.Option(False, help="Show the PyBullet GUI while executing."),
-        placements: str = typer.Option("predicted", help="predicted or oracle (true mesh)."),
+        placements: PlacementSource = typer.Option(
+            "predicted", help="Plan with the predicted placement types or the true mesh's "
+                              "(oracle)."),
         noises: int = typer.Option(1024, help="Orientations generated by G."),
         seed: int = typer.Option(0, help="Seed of observation, prediction and planning."),
-        scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
+        scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres); a "
+                                              "catalog part's size factor."),
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
+    if out is None and not as_json:
+        raise StableplaceError("regrasp writes its plan to -o plan.json or prints it with "
+                               "--json; give one of them")
+    _check_positive(noises=noises)
+    for path in (out, report):
+        if path is not None:
+            check_output_file(path, "-o" if path is out else "--report")
     data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
                           noises=noises, seed=seed, scale=scale, out=out, report=report,
                           convex_pieces=convex_pieces, tilted_releases=tilted_releases)
@@ -454,18 +537,22 @@ def evaluate_regrasp_command(
         scale: float = typer.Option(1.0, help="Every part this many times its catalog "
                                               "size (e.g. 2: 3D-printed models at 2:1); "
                                               "for meshes, their unit (0.001 for mm)."),
-        placements: str = typer.Option("predicted", help="Plan with the 'predicted' "
-                                       "placement types or the true mesh's ('oracle')."),
+        placements: PlacementSource = typer.Option(
+            "predicted", help="Plan with the predicted placement types or the true mesh's "
+                              "(oracle)."),
         out: Optional[Path] = typer.Option(None, "-o", "--out", help="results.json "
                                            "(a rerun with the same settings resumes it)."),
         workers: int = _workers_option(),
-        executor: str = _executor_option(),
+        executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Flip experiments: constrained tasks, predicted placements, executed in simulation."""
     from stableplace.regrasp.run import evaluate_regrasp
+    _check_positive(noises=noises)
+    if out is not None:
+        check_output_file(out)
     data = evaluate_regrasp(objects, per_category=per_category, tasks=tasks, noises=noises,
                             seed=seed, out=out, executor=Executor(executor, workers, address),
                             scale=scale, placements=placements, convex_pieces=convex_pieces,
@@ -489,12 +576,15 @@ def evaluate_regrasp_command(
 # -- demo ---------------------------------------------------------------------------------
 @app.command("demo")
 def demo(out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="Output folder."),
-         object_: str = typer.Option("t_nut", "--object", help="Catalog category or mesh file."),
+         object_: str = typer.Option("t_nut", "--object", help="Catalog part category[:seed] "
+                                                                "or mesh file."),
          seed: int = typer.Option(0, help="Seed of the initial placement and the noises."),
          noises: int = typer.Option(1024, help="Orientations generated by G."),
          quiet: bool = typer.Option(False, help="No progress bar.")):
     """The main job: observe a part, predict its placements, flip it with a Panda, report."""
     from stableplace.demo import run_demo
+    _check_positive(noises=noises)
+    check_output_folder(out)
     typer.echo(run_demo(out, object_, seed=seed, noises=noises, show_progress=not quiet))
 
 
@@ -510,15 +600,28 @@ def main() -> None:
     # worker processes are stopped, and the message says that finished work is kept.
     signal.signal(signal.SIGTERM, _terminated)
     try:
-        app()
+        # Not standalone: a usage error (a bad choice, a missing option) reaches the handler
+        # below and is one line like every other error, not click's usage block.
+        code = app(standalone_mode=False)
     except StableplaceError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
-    except KeyboardInterrupt:
+        _fail(str(exc))
+    except (KeyboardInterrupt, typer.Abort):
         typer.echo(INTERRUPTED, err=True)
         sys.exit(130)
+    except typer.TyperException as exc:        # click's UsageError and BadParameter
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        # Typer validates typed values with pydantic, whose messages start so.
+        _fail(f"{message.replace('Value error, ', '')} (see --help)")
     except SystemExit as exc:
         # Typer turns a KeyboardInterrupt inside a command into a silent exit 130.
         if exc.code == 130:
             typer.echo(INTERRUPTED, err=True)
         raise
+    if isinstance(code, int) and code:         # click returns ctx.exit()'s code here
+        sys.exit(code)
+
+
+def _fail(message: str) -> None:
+    """Print ``error: <message>`` (one line) and exit with status 2."""
+    typer.echo(f"error: {' '.join(message.split())}", err=True)
+    sys.exit(2)

@@ -18,18 +18,10 @@ import numpy as np
 from tqdm import tqdm
 
 from stableplace.io import write_json_atomic
+from stableplace.objects.spec import resolve_object
 
 #: Initial placements tried until one is constrained (one pick-and-place cannot flip it).
 MAX_TRIES = 6
-
-
-def _load(object_: str, seed: int):
-    path = Path(object_)
-    if path.suffix:
-        from stableplace.objects.meshio import load_object
-        return load_object(path)
-    from stableplace.objects.catalog import make_part
-    return make_part(object_, seed, "test")
 
 
 def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 1024,
@@ -52,7 +44,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
         bar.update(1)
 
     start = time.perf_counter()
-    obj = _load(object_, seed)
+    obj = resolve_object(object_, default_seed=seed)
     pipeline = Pipeline(config=regrasp_predict_config(noises, seed))
     rng = np.random.default_rng(seed)
     tries = []

@@ -10,19 +10,13 @@ import numpy as np
 from stableplace.errors import StableplaceError
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.objects.rigid import RigidObject
+from stableplace.objects.spec import resolve_object
 from stableplace.sim.drops import DropConfig, drop_object
 from stableplace.sim.observe import ObservationConfig, observe_placement
 from stableplace.sim.world import resting_position
 
 #: Drops used to find an object's placement types when a type is asked for by id.
 TYPE_DROPS = 300
-
-
-def as_object(source: RigidObject | str | Path, scale: float = 1.0) -> RigidObject:
-    if isinstance(source, RigidObject):
-        return source
-    from stableplace.objects.meshio import load_object
-    return load_object(source, scale=scale)
 
 
 def initial_placement(obj: RigidObject, rng: np.random.Generator
@@ -68,7 +62,8 @@ def observe(source: RigidObject | str | Path, placement: str | int = "initial",
     """Observe a mesh, URDF or object resting on the table with simulated depth cameras.
 
     Args:
-        source: a :class:`RigidObject` or a mesh/URDF path (``scale`` applies to it).
+        source: a :class:`RigidObject` or an object spec, a mesh/URDF path or
+            ``category[:seed]`` (:mod:`stableplace.objects.spec`; ``scale`` applies).
         placement: ``"initial"`` (where a random drop rests) or a placement type id.
         views: number of depth cameras around and above the object.
         noise: apply the depth-noise model of :class:`~stableplace.sim.camera.DepthNoise`.
@@ -79,7 +74,7 @@ def observe(source: RigidObject | str | Path, placement: str | int = "initial",
     """
     if views < 1:
         raise StableplaceError(f"views must be at least 1, got {views}")
-    obj = as_object(source, scale)
+    obj = resolve_object(source, scale)
     place_rng, camera_rng = (np.random.default_rng(s)
                              for s in np.random.SeedSequence(seed).spawn(2))
     if placement == "initial":

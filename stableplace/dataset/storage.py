@@ -168,11 +168,20 @@ def stored_recipe(path: Path) -> dict | None:
 
 
 def object_files(root: Path) -> list[Path]:
+    """The object files of a dataset folder (sorted), or ``[root]`` for one file.
+
+    Raises:
+        DatasetError: ``root`` does not exist, or is a folder without a dataset (neither a
+            manifest nor an objects folder: a typo'd path must not read as 0 objects).
+    """
     root = Path(root)
     if root.is_file():
         return [root]
     if not root.is_dir():
         raise DatasetError(f"{root}: no such dataset folder")
+    if not (root / MANIFEST).is_file() and not (root / OBJECTS_DIR).is_dir():
+        raise DatasetError(f"{root}: not a stableplace dataset folder (no {MANIFEST} and no "
+                           f"{OBJECTS_DIR}/; see stableplace dataset build)")
     return sorted((root / OBJECTS_DIR).glob("*.h5"))
 
 

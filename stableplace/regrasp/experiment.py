@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from stableplace.errors import StableplaceError
 from stableplace.geometry.rotations import rotation_about_z
 from stableplace.objects.catalog import catalog_entries, make_part
+from stableplace.objects.spec import resolve_objects
 from stableplace.observation import observe
 from stableplace.regrasp.task import RegraspConfig, placement_types, run_regrasp
 
@@ -33,30 +33,14 @@ class ExperimentConfig:
 
 def experiment_objects(objects: str, per_category: int = 2, scale: float = 1.0) -> list:
     """The parts of a flip experiment. ``"test"``: ``per_category`` unseen parts of every
-    test category; else a comma list whose items are ``category[:seed]`` (a test part,
-    ``scale`` times its catalog size) or mesh/URDF files and folders of meshes (their
-    coordinates times ``scale``, as ``dataset build --scale``; a folder's parts are named
-    ``folder/stem``)."""
+    test category; else a comma list of object specs (:func:`resolve_objects`):
+    ``category[:seed]`` (a test part, ``scale`` times its catalog size) or mesh/URDF files
+    and folders of meshes (their coordinates times ``scale``, as ``dataset build --scale``;
+    a folder's parts are named ``folder/stem``)."""
     if objects == "test":
         parts = [make_part(c, s, "test") for c, _, s in catalog_entries("test", per_category)]
         return parts if scale == 1.0 else [part.scaled(scale) for part in parts]
-    from stableplace.objects.meshio import load_objects
-    parts = []
-    for item in (i.strip() for i in objects.split(",")):
-        if not item:
-            continue
-        if Path(item).exists():
-            parts.extend(load_objects([item], scale=scale))
-            continue
-        if "/" in item or Path(item).suffix:
-            raise StableplaceError(f"no such file or folder: {item} (--objects takes 'test', "
-                                   "category[:seed] or mesh files and folders)")
-        name, _, seed = item.partition(":")
-        part = make_part(name, int(seed or 0), "test")
-        parts.append(part if scale == 1.0 else part.scaled(scale))
-    if not parts:
-        raise StableplaceError("no objects given")
-    return parts
+    return resolve_objects(objects, scale)
 
 
 def draw_task(obj, rng: np.random.Generator, xy_range: float, observe_seed: int):

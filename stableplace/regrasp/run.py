@@ -9,24 +9,12 @@ import numpy as np
 from stableplace.errors import StableplaceError
 
 
-def load_source(source, scale: float = 1.0):
-    """A RigidObject from a mesh/URDF path or a catalog category (its test part 0)."""
-    from stableplace.objects.catalog import get_category, make_part
-    from stableplace.observation import as_object
-    path = Path(source)
-    if path.exists():
-        return as_object(path, scale)
-    name, _, seed = str(source).partition(":")
-    category = get_category(name)          # raises UnknownNameError with the known names
-    split = "test" if "test" in category.splits else "train"
-    return make_part(name, int(seed or 0), split)
-
-
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
                    report: Path | None = None, convex_pieces: bool = True,
                    tilted_releases: bool = True) -> dict:
     from stableplace.io import write_json_atomic
+    from stableplace.objects.spec import resolve_object
     from stableplace.observation import observe
     from stableplace.regrasp.task import (RegraspConfig, check_placement_source,
                                           placement_types, run_regrasp)
@@ -34,7 +22,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     check_placement_source(placements)
     if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
         raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
-    obj = load_source(source, scale)
+    obj = resolve_object(source, scale)
     cloud, rotation, position = observe(obj, seed=seed)
     points = (cloud.points - position) @ rotation
     types = placement_types(placements, obj, cloud, rotation, position, noises=noises,

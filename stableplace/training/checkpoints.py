@@ -113,8 +113,11 @@ def load_tensors(path: Path, device: str | torch.device = "cpu"):
         return torch.load(path, map_location=device, weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
             zipfile.BadZipFile, AttributeError, TypeError) as exc:
-        raise StableplaceError(f"{path}: not a readable PyTorch file, corrupt or truncated "
-                               f"({_first_line(exc)})") from None
+        # torch's own messages (a page on weights_only for any unpickling problem) would
+        # mislead here: the usual causes are these three.
+        raise StableplaceError(f"{path}: not a readable PyTorch file (corrupt, truncated, or "
+                               f"holding more than tensors and plain values; "
+                               f"{type(exc).__name__})") from None
 
 
 def read_config(folder: Path) -> TrainConfig:

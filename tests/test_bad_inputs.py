@@ -1,0 +1,213 @@
+"""Every class of bad input is one ``error:`` line, exit status 2, and leaves no file behind.
+
+The commands run in this process (``stableplace.cli.main`` with ``sys.argv`` set), which
+is what the console script runs, so that the whole file takes seconds; the dataset lock
+is tested with two real processes.
+"""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from stableplace import cli
+from stableplace.weights import BUNDLED
+
+CLI = [sys.executable, "-m", "stableplace"]
+
+
+def files_under(folder: Path) -> set[str]:
+    """Every file and folder under ``folder`` (hidden ones included), relative names."""
+    return {str(p.relative_to(folder)) for p in folder.rglob("*")}
+
+
+def run_main(argv: list, capsys) -> tuple[int, str, str]:
+    """Run the CLI's entry point in this process; (exit status, stdout, stderr)."""
+    saved_argv, saved_term = sys.argv, signal.getsignal(signal.SIGTERM)
+    sys.argv = ["stableplace", *map(str, argv)]
+    try:
+        cli.main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        sys.argv = saved_argv
+        signal.signal(signal.SIGTERM, saved_term)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def write_ply(path: Path, points: np.ndarray) -> Path:
+    header = ["ply", "format ascii 1.0", f"element vertex {len(points)}",
+              "property double x", "property double y", "property double z", "end_header"]
+    rows = [" ".join(repr(float(v)) for v in p) for p in points]
+    path.write_text("\n".join(header + rows) + "\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> dict[str, Path]:
+    """Cheap inputs: a small box cloud (and its ×1e160, ×1e300 copies), a box mesh,
+    weight folders broken four ways, a plain file and an empty folder."""
+    root = tmp_path_factory.mktemp("inputs")
+    box = trimesh.creation.box((0.03, 0.02, 0.01))
+    points = np.asarray(box.sample(200, seed=0))
+    found = {"cloud": write_ply(root / "box.ply", points),
+             "huge160": write_ply(root / "huge160.ply", points * 1e160),
+             "huge300": write_ply(root / "huge300.ply", points * 1e300),
+             "mesh": root / "box.obj", "file": root / "notes.txt", "empty": root / "empty"}
+    box.export(found["mesh"])
+    found["file"].write_text("not a folder\n")
+    found["empty"].mkdir()
+    good = np.random.default_rng(0).bytes(4096)
+    for name, damage in {"random": lambda g: g.write_bytes(good),
+                         "truncated": lambda g: g.write_bytes(
+                             (BUNDLED / "generator" / "model.pt").read_bytes()[:5000]),
+                         "config": lambda g: (g.parent / "config.json").write_text("{oops"),
+                         "stage": lambda g: shutil.copy(BUNDLED / "refiner" / "model.pt", g)
+                         }.items():
+        folder = root / f"weights_{name}"
+        for stage in ("generator", "refiner", "discriminator"):
+            shutil.copytree(BUNDLED / stage, folder / stage)
+        damage(folder / "generator" / "model.pt")
+        found[f"weights_{name}"] = folder
+    return found
+
+
+#: (label, arguments with {placeholders} for the inputs and for the output folder "out",
+#: a word the one error line must hold).
+BAD = [
+    ("cloud x1e160", ["predict", "{huge160}", "--noises", "8"], "from the origin"),
+    ("cloud x1e300", ["predict", "{huge300}", "--noises", "8"], "from the origin"),
+    ("random-bytes model.pt", ["predict", "{cloud}", "--noises", "8", "--weights",
+                               "{weights_random}"], "not a readable PyTorch file"),
+    ("truncated model.pt", ["predict", "{cloud}", "--noises", "8", "--weights",
+                            "{weights_truncated}"], "not a readable PyTorch file"),
+    ("invalid config.json", ["predict", "{cloud}", "--noises", "8", "--weights",
+                             "{weights_config}"], "not a stableplace training config"),
+    ("another stage's model.pt", ["predict", "{cloud}", "--noises", "8", "--weights",
+                                  "{weights_stage}"], "does not match"),
+    ("--noises 0", ["predict", "{cloud}", "--noises", "0"], "--noises"),
+    ("--noises -3", ["predict", "{cloud}", "--noises", "-3"], "--noises"),
+    ("predict -o a folder", ["predict", "{cloud}", "--noises", "8", "-o", "{out}"],
+     "is a folder"),
+    ("predict -o /proc", ["predict", "{cloud}", "--noises", "8", "-o", "/proc/x.json"],
+     "cannot write"),
+    ("predict --report under a file", ["predict", "{cloud}", "--noises", "8", "--report",
+                                       "{file}/r.html"], "not a folder"),
+    ("regrasp -o a folder", ["regrasp", "{mesh}", "--noises", "8", "-o", "{out}"],
+     "is a folder"),
+    ("regrasp without -o or --json", ["regrasp", "{mesh}", "--noises", "8"], "--json"),
+    ("build -o unwritable", ["dataset", "build", "--meshes", "{mesh}", "-o", "/proc/ds"],
+     "cannot write"),
+    ("build -o under a file", ["dataset", "build", "--meshes", "{mesh}", "-o", "{file}/ds"],
+     "not a folder"),
+    ("build -o an existing file", ["dataset", "build", "--meshes", "{mesh}", "-o",
+                                   "{file}"], "is a file"),
+    ("build --per-category 0", ["dataset", "build", "--per-category", "0", "-o",
+                                "{out}/ds"], "--per-category"),
+    ("info on a folder without a dataset", ["dataset", "info", "{empty}"],
+     "not a stableplace dataset folder"),
+    ("a bad choice", ["dataset", "build", "--split", "everything", "-o", "{out}/ds"],
+     "'everything' is not one of"),
+    ("an unknown option", ["predict", "{cloud}", "--nosies", "8"], "No such option"),
+]
+
+
+@pytest.mark.parametrize("label, args, message", BAD, ids=[b[0] for b in BAD])
+def test_bad_input_is_one_error_line_and_leaves_nothing(inputs, tmp_path, capsys, label,
+                                                        args, message):
+    out = tmp_path / "out"
+    out.mkdir()
+    names = {**{k: str(v) for k, v in inputs.items()}, "out": str(out)}
+    watched = [tmp_path, inputs["cloud"].parent]
+    before = [files_under(folder) for folder in watched]
+    code, _, err = run_main([a.format(**names) for a in args], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("error:"), err
+    assert message in lines[0]
+    assert "Traceback" not in err
+    assert [files_under(folder) for folder in watched] == before   # no .*.tmp either
+
+
+# -- the folder lock: two real processes ------------------------------------------------------
+HOLD_LOCK = """
+import sys, time
+from stableplace.io import folder_lock
+with folder_lock(sys.argv[1], "built"):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_second_build_of_a_folder_is_refused_while_the_first_runs(inputs, tmp_path):
+    """The lock is the one ``dataset build`` takes: while another process holds it, a
+    build says so (naming the pid) and touches nothing; afterwards it builds."""
+    out = tmp_path / "ds"
+    build = [*CLI, "dataset", "build", "--meshes", str(inputs["mesh"]), "--drops", "20",
+             "--touching", "2", "--observations", "1", "-o", str(out), "--quiet"]
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(out)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        refused = subprocess.run(build, capture_output=True, text=True)
+        assert refused.returncode == 2, refused.stderr
+        assert refused.stderr.strip().splitlines() == [
+            f"error: {out} is being built by another process (pid {holder.pid}); wait for "
+            "it or use another folder"]
+        assert files_under(out) == {".lock"}
+    finally:
+        holder.kill()
+        holder.wait()
+    built = subprocess.run(build, capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr
+    assert "1 objects" in built.stdout
+
+
+def test_two_concurrent_builds_lose_nothing(inputs, tmp_path):
+    """Started together on one folder, one build runs and the other is refused at once;
+    the manifest lists what the one that ran built."""
+    import json
+    out = tmp_path / "ds"
+    build = [*CLI, "dataset", "build", "--meshes", str(inputs["mesh"]), "--drops", "40",
+             "--touching", "2", "--observations", "1", "-o", str(out), "--quiet"]
+    runs = [subprocess.Popen(build, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True) for _ in range(2)]
+    results = [(run.wait(), run.stderr.read()) for run in runs]
+    for run in runs:
+        run.stdout.close()
+        run.stderr.close()
+    codes = sorted(code for code, _ in results)
+    assert codes in ([0, 0], [0, 2]), results
+    for code, err in results:
+        assert code == 0 or "is being built by another process" in err, err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [o["name"] for o in manifest["objects"]] == ["box"]
+    assert not [p for p in files_under(out) if p.endswith(".tmp")]
+
+
+def test_a_killed_holder_leaves_the_folder_unlocked(tmp_path):
+    """flock dies with its process: a killed build never leaves a folder locked for good."""
+    from stableplace.io import folder_lock
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(tmp_path)],
+                              stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.wait()
+    holder.stdout.close()
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            with folder_lock(tmp_path):
+                break
+        except Exception:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
