@@ -18,8 +18,8 @@ venv: $(STAMP)
 
 # Reinstall when the package metadata or the constraints change; torch comes first so that
 # pip takes the CPU wheel of the pinned version instead of a CUDA build. constraints.txt
-# holds every other package at the version the documented figures were made with: an
-# unpinned numpy or scipy changed planning results between two machines.
+# holds every package at the version the documented figures were made with: an unpinned
+# numpy or scipy changed planning results between two machines.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
@@ -46,7 +46,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_drops.py
 
 train-data: $(STAMP)
-	$(BIN)/stableplace dataset build --split train --objects-per-category 11 --drops 1000 \
+	$(BIN)/stableplace dataset build --split train --per-category 11 --drops 1000 \
 		--workers 2 --seed 0 -o $(TRAIN_DATA)
 
 # Each network trains on one thread; the six runs go two or three at a time on 2 cores.
