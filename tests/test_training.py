@@ -148,7 +148,7 @@ def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
     out = tmp_path / "interrupted"
     with pytest.raises(Interrupt):
         Trainer(config, tiny_dataset, out).run(interrupt)
-    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=True)
     assert checkpoint["step"] == 3  # the end of epoch 0; step 4 was never saved
     resumed = Trainer(config, tiny_dataset, out)
     resumed.run()
