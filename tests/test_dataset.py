@@ -34,7 +34,7 @@ def h5_contents(path: Path) -> dict:
 
 def test_build_from_mesh_folder_and_info_json(mesh_folder, tmp_path):
     out = tmp_path / "ds"
-    run_cli("dataset", "build", "--meshes", mesh_folder, "--drops", 120, "--placements", 10,
+    run_cli("dataset", "build", "--meshes", mesh_folder, "--drops", 120, "--touching", 10,
             "--observations", 1, "-o", out, "--quiet")
     info = json.loads(run_cli("dataset", "info", out, "--json").stdout)
     by_name = {o["name"]: o for o in info["objects"]}
@@ -56,7 +56,7 @@ def test_build_from_mesh_folder_and_info_json(mesh_folder, tmp_path):
 def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
     for name in ("a", "b"):
         run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
-                "--placements", 6, "--observations", 1, "--seed", 3, "-o", tmp_path / name,
+                "--touching", 6, "--observations", 1, "--seed", 3, "-o", tmp_path / name,
                 "--quiet",
                 "--workers", 1 if name == "a" else 2)
     files_a, files_b = object_files(tmp_path / "a"), object_files(tmp_path / "b")
@@ -68,7 +68,7 @@ def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
             assert np.array_equal(a[key], b[key]), key
     # A different seed gives different drops.
     run_cli("dataset", "build", "--meshes", mesh_folder / "rods", "--drops", 40,
-            "--placements", 6, "--observations", 1, "--seed", 4, "-o", tmp_path / "c",
+            "--touching", 6, "--observations", 1, "--seed", 4, "-o", tmp_path / "c",
             "--quiet")
     c = h5_contents(object_files(tmp_path / "c")[0])
     assert not np.array_equal(c["drops/stable_quat"],
@@ -78,14 +78,14 @@ def test_two_builds_with_one_seed_write_identical_data(mesh_folder, tmp_path):
 def test_killed_build_loses_no_finished_object(mesh_folder, tmp_path):
     out = tmp_path / "ds"
     args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "150",
-            "--placements", "10", "-o", str(out), "--quiet"]
+            "--touching", "10", "-o", str(out), "--quiet"]
     kill_midway_and_rerun(args, out, objects=4, timeout=120)
 
 
 def test_rebuild_with_another_recipe_is_refused(mesh_folder, tmp_path):
     out = tmp_path / "ds"
     base = ["dataset", "build", "--meshes", mesh_folder / "blocks" / "tile.obj",
-            "--placements", 4, "-o", out, "--quiet"]
+            "--touching", 4, "-o", out, "--quiet"]
     run_cli(*base, "--drops", 30)
     refused = run_cli(*base, "--drops", 31, check=False)
     assert refused.returncode == 2
@@ -96,7 +96,7 @@ def test_a_second_build_into_a_folder_keeps_the_first_listed(mesh_folder, tmp_pa
     out = tmp_path / "ds"
     for folder in ("rods", "blocks"):
         run_cli("dataset", "build", "--meshes", mesh_folder / folder, "--drops", 30,
-                "--placements", 4, "--observations", 1, "-o", out, "--quiet")
+                "--touching", 4, "--observations", 1, "-o", out, "--quiet")
     listed = [o["name"] for o in json.loads((out / "manifest.json").read_text())["objects"]]
     assert sorted(listed) == ["blocks/brick", "blocks/tile", "rods/hexdisc", "rods/rod"]
     assert len(listed) == len(object_files(out))

@@ -123,7 +123,7 @@ def test_dataset_stores_observations(tmp_path, t_nut):
     mesh = tmp_path / "t_nut.obj"
     t_nut.mesh.export(mesh)
     cli = [sys.executable, "-m", "stableplace", "dataset"]
-    subprocess.run([*cli, "build", "--meshes", str(mesh), "--drops", "80", "--placements", "4",
+    subprocess.run([*cli, "build", "--meshes", str(mesh), "--drops", "80", "--touching", "4",
                     "--observations", "3", "-o", str(tmp_path / "ds"), "--quiet"],
                    check=True, capture_output=True)
     info = json.loads(subprocess.run([*cli, "info", str(tmp_path / "ds"), "--json"],

@@ -97,14 +97,15 @@ def test_executor_errors_are_one_line(monkeypatch, mesh_folder, tmp_path):
                             capture_output=True, text=True)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        "error: unknown executor 'spark'; choose one of process, ray"]
+        "error: Invalid value for '--executor': 'spark' is not one of 'process', 'ray'. "
+        "(see --help)"]
     assert not (tmp_path / "x").exists()
 
 
 def test_killed_ray_build_loses_no_finished_object(mesh_folder, tmp_path):
     out = tmp_path / "ds"
     args = [*CLI, "dataset", "build", "--meshes", str(mesh_folder), "--drops", "300",
-            "--placements", "10", "--observations", "1", "-o", str(out), "--quiet",
+            "--touching", "10", "--observations", "1", "-o", str(out), "--quiet",
             "--executor", "ray", "--workers", "2"]
     # The whole process group: the driver and the Ray processes it started, as a Ctrl-C
     # or a job scheduler would.

@@ -60,7 +60,7 @@ def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements
 
 @pytest.mark.parametrize("args, message", [
     (("no_such_part",), "no_such_part"),
-    (("t_nut", "--placements", "guessed"), "placement source"),
+    (("t_nut", "--placements", "guessed"), "'guessed' is not one of 'predicted', 'oracle'"),
     (("t_nut", "--goal", "upside", "--placements", "oracle"), "goal"),
 ])
 def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
