@@ -30,7 +30,8 @@ from tqdm import tqdm
 
 from stableplace.dataset.storage import ObjectRecord, object_files, read_object, safe_name
 from stableplace.geometry.rotations import matrix_to_quat
-from stableplace.io import write_atomic, write_json_atomic
+from stableplace.io import (folder_lock, remove_temporaries, write_atomic,
+                            write_json_atomic)
 from stableplace.parallel import Executor, run_tasks
 
 REFINED_DIR = "refined"
@@ -141,9 +142,20 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
     dataset.
 
     Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
-    object's file atomically as it arrives.
+    object's file atomically as it arrives. One labelling of a source at a time per
+    dataset: a second raises :class:`StableplaceError` (:func:`stableplace.io.folder_lock`).
     """
     data = Path(data)
+    object_files(data)                 # a folder without a dataset: an error, nothing made
+    with folder_lock(data / SOURCES[source], "labelled"):
+        # Safe under the lock: every temporary file here is a killed labelling's.
+        remove_temporaries(data / SOURCES[source])
+        return _label_locked(data, weights, count, seed, executor, show_progress, source)
+
+
+def _label_locked(data: Path, weights: Path | None, count: int, seed: int,
+                  executor: Executor, show_progress: bool, source: str) -> dict:
+    """:func:`label_dataset`'s work, run while this process holds the source's lock."""
     todo = []
     for path in object_files(data):
         record = read_object(path)
