@@ -25,8 +25,9 @@ def ground_truth(objects: list[str], folder: Path, objects_per_category: int = 9
     """Records of the objects to evaluate, building what is missing into ``folder``.
 
     Args:
-        objects: ``["test"]`` (catalog test split), one dataset folder, or mesh/URDF files
-            and category folders of meshes.
+        objects: ``["test"]`` (catalog test split), one dataset folder, or object specs
+            (:mod:`stableplace.objects.spec`): mesh/URDF files, category folders of meshes,
+            ``category[:seed]`` catalog parts.
     """
     if objects == ["test"]:
         specs = catalog_specs("test", objects_per_category, None)
@@ -37,12 +38,8 @@ def ground_truth(objects: list[str], folder: Path, objects_per_category: int = 9
             raise StableplaceError(f"{objects[0]}: no objects with an observation")
         return records
     else:
-        from stableplace.objects.meshio import load_objects
-        missing = [o for o in objects if not Path(o).exists()]
-        if missing:
-            raise StableplaceError(f"no such file or folder: {missing[0]} (--objects takes "
-                                   f"'test', a dataset folder, or mesh files/folders)")
-        specs = object_specs(load_objects(objects))
+        from stableplace.objects.spec import resolve_objects
+        specs = object_specs(resolve_objects(objects))
     build_dataset(folder, specs, recipe, executor, show_progress=show_progress)
     names = {s.name for s in specs}
     return [r for r in (read_object(p) for p in object_files(folder)) if r.obj.name in names]
