@@ -326,7 +326,7 @@ def predict_command(
 
 
 def _print_types_table(types: list[dict]) -> None:
-    """The placement types of a prediction, best first: what ``predict`` shows without -o."""
+    """The placement types of a prediction, by id: what ``predict`` shows without -o."""
     typer.echo(f"{'type':>4} {'count':>5} {'score':>6}  gravity direction (input frame)")
     for t in types:
         down = " ".join(f"{v:+.3f}" for v in t["down"])

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from stableplace.evaluate.methods import METHODS
-from stableplace.io import write_json_atomic
+from stableplace.io import write_json_atomic, write_text_atomic
 
 #: Row labels of the tables, in the paper's notation, and the sections they fall into.
 LABELS = {
@@ -166,13 +166,16 @@ def write_report(results: list[dict], methods: list[str], out: Path, config: dic
         [r["d_to"][m] for r in results if m in r["d_to"]])))
         for m in ("ours", "g_cd", "g_l2g", "g_random") if any(m in r["d_to"] for r in results)}
     write_json_atomic(out / "metrics.json", summary)
-    (out / "tables.md").write_text(
-        "## Accuracy of the selected placements\n\n" + table_markdown(summary, "accuracy") +
-        "\n\n## Diversity of the selected placements\n\n" +
-        table_markdown(summary, "diversity") + "\n")
-    (out / "tables.tex").write_text(
-        table_latex(summary, "accuracy", "The Accuracy of Predicted Placements") + "\n\n" +
-        table_latex(summary, "diversity", "The Diversity of Predicted Placements") + "\n")
+    write_text_atomic(out / "tables.md",
+                      "## Accuracy of the selected placements\n\n"
+                      + table_markdown(summary, "accuracy")
+                      + "\n\n## Diversity of the selected placements\n\n"
+                      + table_markdown(summary, "diversity") + "\n")
+    write_text_atomic(out / "tables.tex",
+                      table_latex(summary, "accuracy", "The Accuracy of Predicted Placements")
+                      + "\n\n"
+                      + table_latex(summary, "diversity",
+                                    "The Diversity of Predicted Placements") + "\n")
     from stableplace.report_sections import evaluation_report
     evaluation_report(out, summary)
     return summary
