@@ -612,12 +612,11 @@ def main() -> None:
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         # Typer validates typed values with pydantic, whose messages start so.
         _fail(f"{message.replace('Value error, ', '')} (see --help)")
-    except SystemExit as exc:
-        # Typer turns a KeyboardInterrupt inside a command into a silent exit 130.
-        if exc.code == 130:
-            typer.echo(INTERRUPTED, err=True)
-        raise
-    if isinstance(code, int) and code:         # click returns ctx.exit()'s code here
+    # Not standalone, typer returns exit codes: ctx.exit()'s, and 130 for a KeyboardInterrupt
+    # inside a command (its finally blocks have run).
+    if code == 130:
+        typer.echo(INTERRUPTED, err=True)
+    if isinstance(code, int) and code:
         sys.exit(code)
 
 
