@@ -6,6 +6,7 @@ An output folder holds::
     config.json      the TrainConfig, the model's sizes and the data fingerprint
     checkpoint.pt    model, optimiser, step and epoch (rewritten every N steps, atomically)
     model.pt         final weights (state dict), loaded with config.json by load_model
+                     (:mod:`stableplace.training.checkpoints`, which reads these files)
     log.csv          step, epoch, split (train/val), loss and the stage's metrics
     loss.png         training and validation loss against steps
 
@@ -31,6 +32,8 @@ from stableplace.training.checkpoints import (CHECKPOINT, CONFIG, WEIGHTS, Train
 from stableplace.training.data import StageSamples, data_fingerprint, load_records
 from stableplace.training.stages import make_stage
 
+# TrainConfig and load_model live in training.checkpoints; named here too for code that
+# imported them from the loop before.
 __all__ = ["TrainConfig", "Trainer", "load_model", "plot_losses"]
 
 
