@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from stableplace.dataset.refined import record_labelling_run, refined_path, save_refined
+from stableplace.dataset.refined import (SOURCES, record_labelling_run, refined_path,
+                                         save_refined)
 from stableplace.dataset.storage import ObjectRecord, object_files, read_object
 from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import matrix_to_quat
+from stableplace.io import folder_lock, remove_temporaries
 from stableplace.parallel import Executor, run_tasks
 from stableplace.seeding import object_rng
 
@@ -83,9 +85,20 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
     dataset.
 
     Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
-    object's file atomically as it arrives.
+    object's file atomically as it arrives. One labelling of a source at a time per
+    dataset: a second raises :class:`StableplaceError` (:func:`stableplace.io.folder_lock`).
     """
     data = Path(data)
+    object_files(data)                 # a folder without a dataset: an error, nothing made
+    with folder_lock(data / SOURCES[source], "labelled"):
+        # Safe under the lock: every temporary file here is a killed labelling's.
+        remove_temporaries(data / SOURCES[source])
+        return _label_locked(data, weights, count, seed, executor, show_progress, source)
+
+
+def _label_locked(data: Path, weights: Path | None, count: int, seed: int,
+                  executor: Executor, show_progress: bool, source: str) -> dict:
+    """:func:`label_dataset`'s work, run while this process holds the source's lock."""
     todo = []
     for path in object_files(data):
         record = read_object(path)
@@ -94,8 +107,9 @@ def label_dataset(data: Path, weights: Path | None = None, count: int = 32, seed
             todo.append(path)
     # Records are read one at a time as workers free up, not all at once.
     tasks = ((read_object(path), count, seed, source) for path in todo)
-    record_labelling_run(data, {"weights": str(weights) if weights else "bundled", "per_object": count,
-                       "seed": seed, "objects": [p.stem for p in todo]}, source)
+    record_labelling_run(data, {"weights": str(weights) if weights else "bundled",
+                                "per_object": count, "seed": seed,
+                                "objects": [p.stem for p in todo]}, source)
     bar = tqdm(total=len(todo), unit="object", desc=f"label {source}",
                disable=not show_progress)
     stable = total = 0

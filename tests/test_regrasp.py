@@ -35,7 +35,6 @@ from stableplace.regrasp.support import (
 from stableplace.regrasp.task import placement_types, run_regrasp
 from stableplace.sim.robot import FINGER_JOINTS, HOME, Scene
 
-from clouds import box_cloud
 from plans import check_regrasp_record
 
 #: G's outputs for the acceptance test (the CLI's default is 1024).

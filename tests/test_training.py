@@ -11,7 +11,7 @@ import torch
 
 from stableplace.dataset.storage import object_files, read_object
 from stableplace.errors import StableplaceError
-from stableplace.training.loop import load_model
+from stableplace.training.checkpoints import load_model
 from stableplace.training.stages import SampleSizes, make_stage
 
 SIZES = SampleSizes(points=256, targets=16, noises=16, plane_side=8, jitter=0.0)
@@ -167,7 +167,7 @@ def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
     out = tmp_path / "interrupted"
     with pytest.raises(Interrupt):
         Trainer(config, tiny_dataset, out).run(interrupt)
-    checkpoint = torch.load(out / "checkpoint.pt", weights_only=False)
+    checkpoint = torch.load(out / "checkpoint.pt", weights_only=True)
     assert checkpoint["step"] == 3  # the end of epoch 0; step 4 was never saved
     resumed = Trainer(config, tiny_dataset, out)
     resumed.run()

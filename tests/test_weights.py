@@ -3,8 +3,10 @@ modules from any folder, fail clearly when missing, and the discriminators they 
 a box lying on a face from one tilted onto an edge."""
 
 import json
+import os
 import shutil
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,3 +162,60 @@ def test_the_bundled_discriminators_tell_a_box_on_a_face_from_one_on_an_edge():
         assert on_face.min() > on_edge.max() + 0.2, name
         if bar is not None:
             assert on_face.min() > 0.9 and on_edge.max() < bar, name
+
+def test_unusable_weight_folders_are_one_line_errors(tmp_path):
+    """A corrupt, truncated or foreign model.pt and a broken config.json each raise one
+    StableplaceError line naming the file."""
+    import shutil
+
+    from stableplace.errors import StableplaceError
+    from stableplace.training.checkpoints import load_model
+    from stableplace.weights import BUNDLED
+    weights = (BUNDLED / "generator" / "model.pt").read_bytes()
+    cases = {"random": (lambda f: (f / "model.pt").write_bytes(os.urandom(3000)),
+                        "not a readable PyTorch file"),
+             "truncated": (lambda f: (f / "model.pt").write_bytes(weights[:len(weights) // 2]),
+                           "not a readable PyTorch file"),
+             "config": (lambda f: (f / "config.json").write_text("[1, 2"),
+                        "not a stableplace training config"),
+             "no train": (lambda f: (f / "config.json").write_text("{}"),
+                          "not a stableplace training config"),
+             "stage": (lambda f: shutil.copy(BUNDLED / "discriminator" / "model.pt",
+                                             f / "model.pt"), "does not match")}
+    for name, (damage, message) in cases.items():
+        folder = tmp_path / name
+        shutil.copytree(BUNDLED / "generator", folder)
+        damage(folder)
+        with pytest.raises(StableplaceError, match=message) as raised:
+            load_model(folder)
+        assert "\n" not in str(raised.value) and str(folder) in str(raised.value), name
+
+
+def test_loading_weights_imports_no_dataset_code():
+    """weights → training.checkpoints must not pull in the dataset or the training loop
+    (they import prediction back: a cycle)."""
+    import subprocess
+    import sys
+    code = ("import sys, stableplace.weights; print(sorted(m for m in sys.modules if "
+            "m.startswith(('stableplace.dataset', 'stableplace.training.loop', "
+            "'stableplace.training.data'))))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
+def test_every_bundled_weight_file_loads_with_weights_only():
+    import torch
+    files = sorted(BUNDLED.glob("*/model.pt"))
+    assert len(files) >= 7
+    for path in files:
+        state = torch.load(path, weights_only=True)
+        assert all(isinstance(v, torch.Tensor) for v in state.values()), path
+
+
+def test_nothing_loads_with_weights_only_false():
+    root = Path(__file__).resolve().parents[1]
+    needle = "weights_only=" + "False"           # split: this file must not match itself
+    hits = [str(p.relative_to(root)) for folder in ("stableplace", "tests", "benchmarks")
+            for p in (root / folder).rglob("*.py") if needle in p.read_text()]
+    assert hits == []

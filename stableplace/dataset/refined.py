@@ -23,13 +23,12 @@ finished objects.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from stableplace.dataset.storage import safe_name, write_json_atomic
+from stableplace.dataset.storage import safe_name
+from stableplace.io import write_atomic, write_json_atomic
 
 REFINED_DIR = "refined"
 HULL_DIR = "hull"
@@ -52,15 +51,8 @@ def load_refined(data: Path, name: str, source: str = "refined"
 
 def save_refined(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write one object's labelled candidates (``quat``, ``stable``) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # A stream, not a name: np.savez would append ".npz" to the temporary name.
+    write_atomic(path, lambda stream: np.savez(stream, **arrays))
 
 
 def record_labelling_run(data: Path, run: dict, source: str) -> None:

@@ -28,6 +28,7 @@ from stableplace.evaluate import hull
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.pose import Pose
 from stableplace.predict import Pipeline, Placement, PredictConfig, gravity_directions
+from stableplace.training.checkpoints import load_model
 from stableplace.weights import stages_of, weight_folder
 
 METHODS = ("ours", "g_random", "g_cd", "g_l2g", "no_refine", "d_pn2", "d_random",
@@ -81,7 +82,6 @@ class MethodRunner:
 
     def __init__(self, methods: list[str], weights: Path | None = None,
                  config: PredictConfig | None = None, select: int = 10, device: str = "cpu"):
-        from stableplace.training.loop import load_model
         self.methods = check_methods(methods)
         self.config = config or PredictConfig()
         self.select = select
