@@ -36,13 +36,13 @@ def test_objects_make_writes_a_mesh_in_metres(tmp_path):
 
 
 def test_version_is_the_package_version():
-    import re
-    from pathlib import Path
+    """One version string (stableplace/version.py): the CLI, the package and the installed
+    metadata, which pyproject.toml reads from that file, agree."""
+    from importlib.metadata import version
 
     from stableplace import __version__
     assert run("--version").strip() == f"stableplace {__version__}"
-    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
-    assert re.search(r'^version = "(.*)"$', pyproject.read_text(), re.M)[1] == __version__
+    assert version("stableplace") == __version__
 
 
 def test_help_shows_choices_flags_and_brackets():

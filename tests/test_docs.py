@@ -55,8 +55,8 @@ def test_cli_reference_names_every_command_and_option():
             missing.append(f"section for `stableplace {name}`")
             continue
         for param in command.params:
-            if type(param).__name__.endswith("Argument"):
-                continue
+            if type(param).__name__.endswith("Argument") or getattr(param, "hidden", False):
+                continue         # hidden: an old spelling kept for one release
             for flag in param.opts + param.secondary_opts:
                 if flag != "--help" and f"`{flag}" not in section and f" {flag}`" not in section:
                     missing.append(f"{name}: {flag}")
