@@ -30,7 +30,7 @@ def main() -> None:
     parser.add_argument("--noises", type=int, default=1024)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    cloud, _, _ = observe(make_part(args.object, 0, "test"), seed=0)
+    cloud, _ = observe(make_part(args.object, 0, "test"), seed=0)
     pipeline = Pipeline(config=PredictConfig(noises=args.noises))
     pipeline.predict(cloud)                      # warm-up
     runs, walls, cpus = [], [], []

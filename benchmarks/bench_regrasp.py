@@ -37,13 +37,13 @@ def main() -> None:
     print(f"{'seed':>4} {'types s':>8} {'grasps s':>9} {'plan s':>7} {'execute s':>10} "
           f"{'planned':>8} {'executed':>9}  outcome")
     for seed in (int(s) for s in args.seeds.split(",")):
-        cloud, rotation, position = observe(obj, seed=seed)
-        points = (cloud.points - position) @ rotation
+        cloud, pose = observe(obj, seed=seed)
+        points = pose.to_local(cloud.points)
         start = time.perf_counter()
-        types = placement_types(args.placements, obj, cloud, rotation, position,
-                                noises=args.noises, seed=seed)
+        types = placement_types(args.placements, obj, cloud, pose, noises=args.noises,
+                                seed=seed)
         types_s = time.perf_counter() - start
-        result = run_regrasp(obj, points, types, rotation, position, "flip",
+        result = run_regrasp(obj, points, types, pose, "flip",
                              np.random.default_rng(seed), execute=True)
         t = result["timings"]
         planned = len(result["plan"]["steps"]) if result.get("plan") else 0

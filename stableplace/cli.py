@@ -254,9 +254,8 @@ def observe_command(
         raise StableplaceError(f"{out}: unsupported cloud format; use one of "
                                f"{', '.join(CLOUD_SUFFIXES)}")
     check_output_file(out)
-    cloud, rotation, position = observe(source, placement, views=views,
-                                        noise=depth_noise or old_noise, seed=seed,
-                                        scale=scale)
+    cloud, _ = observe(source, placement, views=views, noise=depth_noise or old_noise,
+                       seed=seed, scale=scale)
     write_cloud(cloud, out)
     typer.echo(f"{len(cloud)} points from {views} views -> {out}")
 
@@ -280,15 +279,13 @@ def predict_command(
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
-    from stableplace.geometry.pose import Pose
     from stableplace.predict import Pipeline, PredictConfig
-    from stableplace.predict import verify as verify_placements
     from stableplace.weights import load_pipeline
     _check_positive(noises=noises)
     for path in (out, report):
         if path is not None:
             check_output_file(path, "-o" if path is out else "--report")
-    obj = rotation_in = position_in = None
+    obj = pose_in = None
     if source.suffix.lower() in CLOUD_SUFFIXES:
         if verify:
             raise StableplaceError("--verify needs a mesh or URDF input (a cloud has no "
@@ -298,7 +295,7 @@ def predict_command(
         from stableplace.objects.spec import resolve_object
         from stableplace.observation import observe
         obj = resolve_object(source, scale)
-        cloud, rotation_in, position_in = observe(obj, seed=seed)
+        cloud, pose_in = observe(obj, seed=seed)
     stages = load_pipeline(weights)
     config = PredictConfig(noises=noises, seed=seed, score_threshold=threshold)
     prediction = Pipeline(stages, config).predict(cloud)
@@ -310,12 +307,11 @@ def predict_command(
             "timings": {k: round(v, 4) for k, v in prediction.timings.items()}}
     stable = None
     if verify and obj is not None:
-        stable = verify_placements(obj, prediction, Pose(rotation_in, position_in))
+        stable = verify_placements(obj, prediction, pose_in)
         for entry, ok in zip(data["placements"], stable):
             entry["stable"] = bool(ok)
     if report is not None:
-        _write_predict_report(report, source, cloud, prediction, obj,
-                              None if obj is None else Pose(rotation_in, position_in), stable)
+        _write_predict_report(report, source, cloud, prediction, obj, pose_in, stable)
     if out is not None:
         from stableplace.io import write_json_atomic
         write_json_atomic(out, data)

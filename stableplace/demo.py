@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from stableplace.geometry.pose import Pose
 from stableplace.io import write_json_atomic
 from stableplace.objects.spec import resolve_object
 
@@ -49,13 +48,13 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     rng = np.random.default_rng(seed)
     tries = []
     for attempt in range(MAX_TRIES):
-        rotation_in, position_in = initial_placement(obj, rng)
-        cloud = observe_placement(obj, rotation_in, position_in, ObservationConfig(), rng)
+        pose_in = initial_placement(obj, rng)
+        cloud = observe_placement(obj, pose_in, ObservationConfig(), rng)
         prediction = pipeline.predict(cloud)
-        types = types_from_prediction(prediction, cloud, rotation_in, position_in,
+        types = types_from_prediction(prediction, cloud, pose_in,
                                       score_threshold=pipeline.config.score_threshold)
-        plan = (run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
-                            rotation_in, position_in, "flip", np.random.default_rng(seed))
+        plan = (run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, "flip",
+                            np.random.default_rng(seed))
                 if len(types) > 1 else {"plan": None, "reason": "fewer than two types"})
         tries.append({"attempt": attempt, "types": len(types),
                       "one_step": (plan.get("one_step") or {}).get("possible"),
@@ -66,14 +65,13 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     timed("observe, predict and plan", start)
 
     start = time.perf_counter()
-    stable = verify(obj, prediction, Pose(rotation_in, position_in))
+    stable = verify(obj, prediction, pose_in)
     timed("verify placements", start)
 
     start = time.perf_counter()
     if len(types) > 1:
-        result = run_regrasp(obj, (cloud.points - position_in) @ rotation_in, types,
-                             rotation_in, position_in, "flip", np.random.default_rng(seed),
-                             execute=True)
+        result = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, "flip",
+                             np.random.default_rng(seed), execute=True)
     else:
         result = {"plan": None, "one_step": None, "success": False,
                   "reason": "the predictor found fewer than two placement types",
@@ -89,7 +87,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     result["initial_attempts"] = tries
     write_json_atomic(out / "plan.json", result)
     report = _write_report(out / "report.html", obj, cloud, prediction, stable,
-                           Pose(rotation_in, position_in), result, timings)
+                           pose_in, result, timings)
     timed("report", start)
     bar.close()
     summary = {"object": obj.name, "types_predicted": len(prediction.types()),

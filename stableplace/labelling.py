@@ -15,7 +15,6 @@ from tqdm import tqdm
 from stableplace.dataset.refined import (SOURCES, record_labelling_run, refined_path,
                                          save_refined)
 from stableplace.dataset.storage import ObjectRecord, object_files, read_object
-from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import matrix_to_quat
 from stableplace.io import folder_lock, remove_temporaries
 from stableplace.parallel import Executor, run_tasks
@@ -47,13 +46,13 @@ def label_record(record: ObjectRecord, pipeline, rng: np.random.Generator, count
     """``count`` candidates of one object from ``source`` with their simulated labels."""
     from stableplace.sim.stability import check_placements
     index = int(rng.integers(record.observation_count))
-    cloud, rotation_in, position_in = record.observation(index)
+    cloud, pose_in = record.observation(index)
     inputs = pipeline.normalised_input(cloud)
     if source == "hull":
         chosen = hull_candidates(pipeline, inputs, cloud.points, count)
     else:
         chosen = refined_candidates(pipeline, inputs, rng, count)
-    poses = [p.object_pose(Pose(rotation_in, position_in)) for p in chosen]
+    poses = [p.object_pose(pose_in) for p in chosen]
     stable = [result.stable for result in check_placements(record.obj, poses)]
     return {"quat": np.asarray([matrix_to_quat(pose.rotation) for pose in poses],
                                dtype=np.float32).reshape(-1, 4),

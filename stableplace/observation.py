@@ -9,6 +9,7 @@ import numpy as np
 
 from stableplace.errors import StableplaceError
 from stableplace.geometry.pointcloud import PointCloud
+from stableplace.geometry.pose import Pose
 from stableplace.objects.rigid import RigidObject
 from stableplace.objects.spec import resolve_object
 from stableplace.sim.drops import DropConfig, drop_object
@@ -19,8 +20,7 @@ from stableplace.sim.world import resting_position
 TYPE_DROPS = 300
 
 
-def initial_placement(obj: RigidObject, rng: np.random.Generator
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def initial_placement(obj: RigidObject, rng: np.random.Generator) -> Pose:
     """A realistic initial placement: where one drop from a random orientation comes to rest.
 
     The object is then moved back so that its centre of mass is above x = y = 0 (see
@@ -29,7 +29,7 @@ def initial_placement(obj: RigidObject, rng: np.random.Generator
     """
     records = drop_object(obj, 1, rng, DropConfig())
     rotation = records.stable_rotation[0]
-    return rotation, centred_rest(obj, rotation)
+    return Pose(rotation, centred_rest(obj, rotation))
 
 
 def centred_rest(obj: RigidObject, rotation: np.ndarray) -> np.ndarray:
@@ -39,8 +39,7 @@ def centred_rest(obj: RigidObject, rotation: np.ndarray) -> np.ndarray:
     return resting_position(obj, rotation, xy=-(rotation @ obj.com)[:2])
 
 
-def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator) -> Pose:
     """The representative pose of placement type ``type_id`` (found by ``TYPE_DROPS`` drops)."""
     from stableplace.dataset.types import placement_types
     drop_rng, type_rng = (np.random.default_rng(s) for s in
@@ -52,13 +51,13 @@ def type_placement(obj: RigidObject, type_id: int, rng: np.random.Generator
         raise StableplaceError(f"{obj.name} has {len(types)} placement types (0–"
                                f"{len(types) - 1}); there is no type {type_id}")
     rotation = types[type_id].rotation
-    return rotation, centred_rest(obj, rotation)
+    return Pose(rotation, centred_rest(obj, rotation))
 
 
 def observe(source: RigidObject | str | Path, placement: str | int = "initial",
             views: int = 6, noise: bool = False, seed: int = 0, scale: float = 1.0,
             config: ObservationConfig | None = None
-            ) -> tuple[PointCloud, np.ndarray, np.ndarray]:
+            ) -> tuple[PointCloud, Pose]:
     """Observe a mesh, URDF or object resting on the table with simulated depth cameras.
 
     Args:
@@ -70,7 +69,7 @@ def observe(source: RigidObject | str | Path, placement: str | int = "initial",
         seed: seeds the placement, the camera azimuths and the noise.
 
     Returns:
-        The fused world-frame cloud and the object's pose (rotation, position) it shows.
+        The fused world-frame cloud and the object's pose it shows (object → world).
     """
     if views < 1:
         raise StableplaceError(f"views must be at least 1, got {views}")
@@ -78,15 +77,14 @@ def observe(source: RigidObject | str | Path, placement: str | int = "initial",
     place_rng, camera_rng = (np.random.default_rng(s)
                              for s in np.random.SeedSequence(seed).spawn(2))
     if placement == "initial":
-        rotation, position = initial_placement(obj, place_rng)
+        pose = initial_placement(obj, place_rng)
     else:
         try:
             type_id = int(placement)
         except ValueError:
             raise StableplaceError(f"placement must be 'initial' or a type id, got "
                                    f"{placement!r}") from None
-        rotation, position = type_placement(obj, type_id, place_rng)
+        pose = type_placement(obj, type_id, place_rng)
     base = config or ObservationConfig()
     config = replace(base, views=views, noise=replace(base.noise, enabled=noise))
-    cloud = observe_placement(obj, rotation, position, config, camera_rng)
-    return cloud, rotation, position
+    return observe_placement(obj, pose, config, camera_rng), pose

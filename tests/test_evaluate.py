@@ -67,7 +67,8 @@ def test_a_box_has_three_hull_placements_and_all_of_them_are_stable(solids, sour
     """A box's hull is itself: three face pairs, every face stable (analytic invariant)."""
     from stableplace.observation import observe
     box = solids["box"]
-    cloud, rotation_in, position_in = observe(box, seed=3)
+    cloud, pose = observe(box, seed=3)
+    rotation_in, position_in = pose.rotation, pose.translation
     centroid = cloud.points.mean(axis=0)
     if source == "mesh":
         to_object = (rotation_in.T, -rotation_in.T @ position_in)

@@ -10,6 +10,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from stableplace.geometry.cloud_io import read_cloud, write_cloud
+from stableplace.geometry.pose import Pose
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
 from stableplace.sim.camera import CameraPose, DepthNoise, Intrinsics, object_points
@@ -26,7 +27,8 @@ def t_nut():
 def t_nut_cloud(t_nut):
     rotation = np.eye(3)
     position = resting_position(t_nut, rotation) + [0.05, -0.02, 0.0]
-    return observe_placement(t_nut, rotation, position, rng=np.random.default_rng(0)), position
+    return observe_placement(t_nut, Pose(rotation, position),
+                             rng=np.random.default_rng(0)), position
 
 
 def test_one_view_of_a_box_back_projects_onto_its_faces(solids):
@@ -75,10 +77,10 @@ def test_normals_point_out_of_the_part(t_nut, t_nut_cloud):
 
 
 def test_fixed_seed_gives_an_identical_cloud_and_noise_changes_it(t_nut):
-    first, r1, p1 = observe(t_nut, seed=5)
-    second, r2, p2 = observe(t_nut, seed=5)
-    assert np.array_equal(first.points, second.points) and np.array_equal(r1, r2)
-    noisy, _, _ = observe(t_nut, seed=5, noise=True)
+    first, pose_1 = observe(t_nut, seed=5)
+    second, pose_2 = observe(t_nut, seed=5)
+    assert np.array_equal(first.points, second.points) and pose_1 == pose_2
+    noisy, _ = observe(t_nut, seed=5, noise=True)
     assert len(noisy) != len(first) or not np.allclose(noisy.points, first.points)
 
 
@@ -132,8 +134,8 @@ def test_dataset_stores_observations(tmp_path, t_nut):
     assert len(observations) == 3 and all(o["points"] > 500 for o in observations)
     from stableplace.dataset.storage import object_files, read_object
     record = read_object(object_files(tmp_path / "ds")[0])
-    cloud, rotation, position = record.observation(1)
-    distance = np.abs(trimesh.proximity.signed_distance(
-        record.obj.mesh, (cloud.points - position) @ rotation))
+    cloud, pose = record.observation(1)
+    distance = np.abs(trimesh.proximity.signed_distance(record.obj.mesh,
+                                                        pose.to_local(cloud.points)))
     assert distance.max() < 2e-3
     assert len(record.surface["points"]) == 2048

@@ -162,7 +162,7 @@ def test_predict_cli_on_a_mesh_with_verification_and_on_a_cloud(weights_folder, 
     for entry in data["placements"]:
         assert {"rotation", "position", "score", "type", "stable"} <= set(entry)
         assert np.allclose(np.linalg.det(entry["rotation"]), 1.0, atol=1e-5)
-    cloud, _, _ = observe(solids["box"])
+    cloud, _ = observe(solids["box"])
     ply = tmp_path / "box.ply"
     write_cloud(cloud, ply)
     printed = subprocess.run([*cli, str(ply), *common, "--json"], capture_output=True,

@@ -11,6 +11,7 @@ import trimesh
 from clouds import box_cloud
 from scipy.spatial.transform import Rotation
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
@@ -44,8 +45,8 @@ NOISES = 1024
 @pytest.fixture(scope="module")
 def t_nut():
     obj = make_part("t_nut", 0, "test")
-    cloud, rotation, position = observe(obj, seed=0)
-    return obj, cloud, rotation, position, (cloud.points - position) @ rotation
+    cloud, pose = observe(obj, seed=0)
+    return obj, cloud, pose.rotation, pose.translation, pose.to_local(cloud.points)
 
 
 @pytest.fixture(scope="module")
@@ -489,7 +490,7 @@ def test_oracle_types_of_a_thin_walled_bush_are_its_side_and_both_ends():
 def oracle_flip(t_nut):
     """The flip of the observed T-nut planned with its true types, executed."""
     obj, _, rotation, position, points = t_nut
-    return run_regrasp(obj, points, oracle_types(obj), rotation, position, "flip",
+    return run_regrasp(obj, points, oracle_types(obj), Pose(rotation, position), "flip",
                        np.random.default_rng(0), execute=True)
 
 
@@ -502,10 +503,11 @@ def predicted_flip(t_nut):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        types = placement_types("predicted", obj, cloud, rotation, position, noises=NOISES)
+        types = placement_types("predicted", obj, cloud, Pose(rotation, position),
+                                noises=NOISES)
     finally:
         torch.set_num_threads(threads)
-    return types, run_regrasp(obj, points, types, rotation, position, "flip",
+    return types, run_regrasp(obj, points, types, Pose(rotation, position), "flip",
                               np.random.default_rng(0), execute=True)
 
 

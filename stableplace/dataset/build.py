@@ -20,6 +20,7 @@ from stableplace.dataset.storage import (FORMAT_VERSION, MANIFEST, OBJECTS_DIR, 
                                          write_object)
 from stableplace.dataset.types import DEFAULT_BANDWIDTH, placement_types
 from stableplace.errors import DatasetError
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import matrix_to_quat, rotation_about_z
 from stableplace.io import folder_lock, remove_temporaries, write_json_atomic
 from stableplace.objects.rigid import RigidObject
@@ -149,7 +150,7 @@ def observe_initial_placements(obj: RigidObject, drops, drop_type: np.ndarray, c
         drop = int(rng.choice(np.flatnonzero(drop_type == type_id)))
         rotation = rotation_about_z(rng.uniform(0, 2 * np.pi)) @ drops.stable_rotation[drop]
         position = resting_position(obj, rotation)
-        clouds.append(observe_placement(obj, rotation, position, config, rng, physics))
+        clouds.append(observe_placement(obj, Pose(rotation, position), config, rng, physics))
         rotations.append(rotation)
         positions.append(position)
         chosen_types.append(type_id)

@@ -44,9 +44,9 @@ def plane_vector(p1: np.ndarray, p2: np.ndarray, p3: np.ndarray) -> np.ndarray:
 def object_cloud(record: ObjectRecord, index: int, count: int, rng: np.random.Generator,
                  jitter: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """``count`` points of observation ``index`` in the object frame, and R_obs."""
-    cloud, rotation, position = record.observation(index)
+    cloud, pose = record.observation(index)
     chosen = choose_points(count, len(cloud), rng)
-    points = (cloud.points[chosen] - position) @ rotation
+    points, rotation = pose.to_local(cloud.points[chosen]), pose.rotation
     if jitter > 0:
         points = points + rng.normal(0.0, jitter * record.obj.extent, points.shape)
     return points, rotation

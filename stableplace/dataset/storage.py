@@ -35,6 +35,7 @@ import trimesh
 
 from stableplace.errors import DatasetError
 from stableplace.geometry.pointcloud import PointCloud
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import quat_to_matrix
 from stableplace.io import atomic_path
 from stableplace.objects.rigid import RigidObject
@@ -75,13 +76,13 @@ class ObjectRecord:
     def observation_count(self) -> int:
         return int(len(self.observations["type"]))
 
-    def observation(self, index: int) -> tuple[PointCloud, np.ndarray, np.ndarray]:
-        """Observed cloud ``index`` (world frame) and the object pose (rotation, position)."""
+    def observation(self, index: int) -> tuple[PointCloud, Pose]:
+        """Observed cloud ``index`` (world frame) and the object's pose it shows."""
         start, stop = self.observations["offsets"][index:index + 2]
         cloud = PointCloud(self.observations["points"][start:stop].astype(np.float64),
                            self.observations["normals"][start:stop].astype(np.float64))
-        return (cloud, quat_to_matrix(self.observations["quat"][index]),
-                self.observations["position"][index])
+        return cloud, Pose(quat_to_matrix(self.observations["quat"][index]),
+                           self.observations["position"][index])
 
     @property
     def drop_count(self) -> int:

@@ -20,7 +20,6 @@ from tqdm import tqdm
 from stableplace.dataset.storage import ObjectRecord, safe_name
 from stableplace.evaluate import metrics
 from stableplace.evaluate.methods import MethodRunner, prediction_config
-from stableplace.geometry.pose import Pose
 from stableplace.io import write_json_atomic
 from stableplace.parallel import Executor, run_tasks
 from stableplace.seeding import object_rng
@@ -49,8 +48,7 @@ def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
         config.noises, config.seed, config.hull_proposals), config.select)
     rng = object_rng(config.seed, record.obj.name)
     index = int(rng.integers(record.observation_count))
-    cloud, rotation_in, position_in = record.observation(index)
-    pose_in = Pose(rotation_in, position_in)
+    cloud, pose_in = record.observation(index)
     initial_type = int(record.observations["type"][index])
     type_down, type_owner = record.types["down"], record.types["down_type"]
     start = time.perf_counter()

@@ -93,6 +93,11 @@ class Pose:
         """Points (..., 3) of the child frame in the parent frame."""
         return np.asarray(points, dtype=float) @ self.rotation.T + self.translation
 
+    def to_local(self, points) -> np.ndarray:
+        """Points (..., 3) of the parent frame in the child frame: ``(p − t) @ R``, the
+        inverse of :meth:`apply` (e.g. a world-frame cloud into the object's frame)."""
+        return (np.asarray(points, dtype=float) - self.translation) @ self.rotation
+
     def to_dict(self, digits: int = 9) -> dict:
         """JSON-able: ``quaternion_xyzw``, ``translation`` (metres) and the 4×4 ``matrix``."""
         return {"quaternion_xyzw": np.round(self.quaternion_xyzw, digits).tolist(),

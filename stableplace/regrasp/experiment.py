@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stableplace.errors import StableplaceError
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import rotation_about_z
 from stableplace.objects.catalog import catalog_entries, make_part
 from stableplace.objects.spec import resolve_objects
@@ -44,15 +45,15 @@ def experiment_objects(objects: str, per_category: int = 2, scale: float = 1.0) 
 
 
 def draw_task(obj, rng: np.random.Generator, xy_range: float, observe_seed: int):
-    """Cloud and pose of the object at a random placement (a drop, random yaw and xy)."""
-    cloud, rotation, position = observe(obj, seed=observe_seed)
+    """The object at a random placement (a drop, random yaw and xy): its world-frame
+    cloud, that cloud in the object frame, and the object's pose."""
+    cloud, pose = observe(obj, seed=observe_seed)
     yaw = rotation_about_z(rng.uniform(-np.pi, np.pi))
     shift = np.array([*rng.uniform(-xy_range, xy_range, 2), 0.0])
     # Moving the object and its cloud together is observing it there.
-    new_rotation, new_position = yaw @ rotation, yaw @ position + shift
+    moved = Pose(yaw @ pose.rotation, yaw @ pose.translation + shift)
     world = cloud.transformed(yaw, shift)
-    points = (cloud.points - position) @ rotation       # object frame
-    return world, points, new_rotation, new_position
+    return world, pose.to_local(cloud.points), moved       # the points: object frame
 
 
 def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[dict]:
@@ -62,16 +63,16 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
                   "unconstrained_draws": 0}
         for draw in range(config.draws):
             start = time.perf_counter()
-            cloud, points, rotation, position = draw_task(
-                obj, rng, config.xy_range, observe_seed=int(rng.integers(2**31)))
+            cloud, points, pose = draw_task(obj, rng, config.xy_range,
+                                            observe_seed=int(rng.integers(2**31)))
             try:
-                types = placement_types(config.source, obj, cloud, rotation, position,
+                types = placement_types(config.source, obj, cloud, pose,
                                         noises=config.regrasp.noises)
             except StableplaceError as error:
                 record.update(success=False, reason=str(error), steps=0,
                               time=round(time.perf_counter() - start, 2))
                 break
-            result = run_regrasp(obj, points, types, rotation, position, "flip", rng,
+            result = run_regrasp(obj, points, types, pose, "flip", rng,
                                  execute=True, config=config.regrasp, only_constrained=True)
             if result.get("one_step") and result["one_step"]["possible"]:
                 record["unconstrained_draws"] += 1

@@ -149,17 +149,16 @@ def settle_roll(rotation: np.ndarray, axis: np.ndarray, points: np.ndarray, com:
 SNAP_DEG = 8.0
 
 
-def predicted_types(prediction: Prediction, rotation_in: np.ndarray, position_in: np.ndarray
-                    ) -> list[PlacementType]:
+def predicted_types(prediction: Prediction, pose_in: Pose) -> list[PlacementType]:
     """The best-scored placement of every predicted type (the paper's choice, Sec. V-B),
     with the directions of the type's other clusters as its symmetric copies and the
     cloud's axis of revolution, if any, turned into the object frame."""
     axis = None if prediction.axis is None else \
-        np.asarray(rotation_in, float).T @ prediction.axis.direction
+        pose_in.rotation.T @ prediction.axis.direction
     best: dict[int, PlacementType] = {}
     copies: dict[int, dict[int, np.ndarray]] = {}
     for placement in prediction.placements:      # sorted by decreasing score
-        placed = placement.object_pose(Pose(rotation_in, position_in))
+        placed = placement.object_pose(pose_in)
         rotation, position = placed.rotation, placed.translation
         if placement.type not in best:
             best[placement.type] = PlacementType(placement.type, rotation,

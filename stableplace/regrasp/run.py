@@ -27,11 +27,9 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
         raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
     obj = resolve_object(source, scale)
-    cloud, rotation, position = observe(obj, seed=seed)
-    points = (cloud.points - position) @ rotation
-    types = placement_types(placements, obj, cloud, rotation, position, noises=noises,
-                            seed=seed)
-    data = run_regrasp(obj, points, types, rotation, position, goal,
+    cloud, pose_in = observe(obj, seed=seed)
+    types = placement_types(placements, obj, cloud, pose_in, noises=noises, seed=seed)
+    data = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, goal,
                        np.random.default_rng(seed), execute=execute, gui=gui,
                        config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
                                             tilted_releases=tilted_releases))

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from stableplace.errors import StableplaceError
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance, gravity_direction
 from stableplace.regrasp.execute import ExecutionConfig, Executor
 from stableplace.regrasp.graph import PlanningError
@@ -117,11 +118,12 @@ def check_placement_source(source: str) -> str:
     return source
 
 
-def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: int = 1024,
+def placement_types(source: str, obj, cloud, pose_in: Pose, noises: int = 1024,
                     seed: int = 0, pipeline=None,
                     max_orientations: int = REGRASP_MAX_ORIENTATIONS,
                     snap_deg: float = SNAP_DEG) -> list[PlacementType]:
-    """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh).
+    """``"predicted"`` (the pipeline on the cloud) or ``"oracle"`` (the true mesh), in the
+    object frame of the observation ``pose_in``.
 
     Predicted types for regrasping differ from ``stableplace predict``'s in four documented
     ways (docs/regrasp.md), all on the regrasp side only: no rescued hull faces
@@ -139,26 +141,26 @@ def placement_types(source: str, obj, cloud, rotation_in, position_in, noises: i
     from stableplace.predict import Pipeline
     pipeline = pipeline or Pipeline(config=regrasp_predict_config(noises, seed,
                                                                   max_orientations))
-    types = types_from_prediction(pipeline.predict(cloud), cloud, rotation_in, position_in,
-                                  snap_deg, pipeline.config.score_threshold)
+    types = types_from_prediction(pipeline.predict(cloud), cloud, pose_in, snap_deg,
+                                  pipeline.config.score_threshold)
     if not types:
         raise PlanningError("the predictor kept no placement above its score threshold "
                             "that the observed cloud can rest on")
     return types
 
 
-def types_from_prediction(prediction, cloud, rotation_in, position_in,
+def types_from_prediction(prediction, cloud, pose_in: Pose,
                           snap_deg: float = SNAP_DEG,
                           score_threshold: float | None = None) -> list[PlacementType]:
-    """The prediction's types in the object frame of the observation, each turned onto
+    """The prediction's types in the object frame of the observation ``pose_in``, each turned onto
     the nearest resting face of the observed cloud's hull within ``snap_deg`` (0: not at
     all; :func:`stableplace.regrasp.placements.snap_to_faces`, which also drops types the
     cloud says the part cannot rest in). A type scored at most ``score_threshold`` (the
     pipeline's: only a rescued hull face is) is a bridge."""
     types = [replace(t, bridge=score_threshold is not None and t.score <= score_threshold)
-             for t in predicted_types(prediction, rotation_in, position_in)]
+             for t in predicted_types(prediction, pose_in)]
     if types and snap_deg > 0:
-        points = (np.asarray(cloud.points) - position_in) @ np.asarray(rotation_in)
+        points = pose_in.to_local(cloud.points)
         types = snap_to_faces(types, points, max_deg=snap_deg)
     return types
 
@@ -198,11 +200,11 @@ def _pose_dict(rotation, position, planner: RegraspPlanner, goal: int) -> dict:
             "angle_to_goal_deg": round(float(np.rad2deg(to_goal)), 3)}
 
 
-def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in: np.ndarray,
-                position_in: np.ndarray, goal: str | int, rng: np.random.Generator,
+def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Pose,
+                goal: str | int, rng: np.random.Generator,
                 execute: bool = False, gui: bool = False,
                 config: RegraspConfig | None = None, only_constrained: bool = False) -> dict:
-    """Plan (and execute) the regrasp of an object observed at (rotation_in, position_in).
+    """Plan (and execute) the regrasp of an object observed at ``pose_in``.
 
     Args:
         obj: the real object (needed only to execute, by the simulator).
@@ -216,7 +218,7 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], rotation_in
         not raised.
     """
     config = config or RegraspConfig()
-    rotation_in, position_in = np.asarray(rotation_in, float), np.asarray(position_in, float)
+    rotation_in, position_in = pose_in.rotation, pose_in.translation
     goal_id = resolve_goal(goal, types, rotation_in)
     predicted_ids = {t.id for t in types}
     types = with_observed_type(types, rotation_in, position_in,

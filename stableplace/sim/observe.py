@@ -19,6 +19,7 @@ import numpy as np
 
 from stableplace.geometry.pointcloud import (PointCloud, PointCloudError, estimate_normals,
                                              voxel_downsample)
+from stableplace.geometry.pose import Pose
 from stableplace.objects.rigid import RigidObject
 from stableplace.sim.camera import CameraPose, DepthNoise, Intrinsics, object_points
 from stableplace.sim.world import Body, PhysicsConfig, World
@@ -87,14 +88,13 @@ def observe_body(world: World, body: Body, config: ObservationConfig,
     return PointCloud(fused, fused_normals)
 
 
-def observe_placement(obj: RigidObject, rotation: np.ndarray, position: np.ndarray,
-                      config: ObservationConfig | None = None,
+def observe_placement(obj: RigidObject, pose: Pose, config: ObservationConfig | None = None,
                       rng: np.random.Generator | None = None,
                       physics: PhysicsConfig | None = None) -> PointCloud:
-    """Observe ``obj`` resting at (rotation, position) in a fresh world."""
+    """Observe ``obj`` resting at ``pose`` (object frame → world) in a fresh world."""
     config = config or ObservationConfig()
     rng = rng if rng is not None else np.random.default_rng(0)
     with World(physics) as world:
         body = world.add_object(obj, visual=True)
-        world.set_pose(body, rotation, position)
+        world.set_pose(body, pose.rotation, pose.translation)
         return observe_body(world, body, config, rng)
