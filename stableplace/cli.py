@@ -280,6 +280,7 @@ def predict_command(
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
     from stableplace.predict import Pipeline, PredictConfig
+    from stableplace.predict import verify as verify_placements
     from stableplace.weights import load_pipeline
     _check_positive(noises=noises)
     for path in (out, report):
