@@ -20,3 +20,10 @@ class UnknownNameError(StableplaceError):
 
 class DatasetError(StableplaceError):
     """A dataset file or folder that is missing, corrupt or of another format version."""
+
+
+def one_line(message: object) -> str:
+    """``message`` (an exception's text, often several lines) as one line; an exception
+    with no text gives its type's name."""
+    text = " ".join(str(message).split())
+    return text or (type(message).__name__ if isinstance(message, BaseException) else "")

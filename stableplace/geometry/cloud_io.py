@@ -15,6 +15,7 @@ from typing import BinaryIO, Callable
 
 import numpy as np
 
+from stableplace.errors import one_line
 from stableplace.geometry.pointcloud import MIN_POINTS, PointCloud, PointCloudError, validate_points
 from stableplace.io import write_atomic
 
@@ -86,7 +87,7 @@ def write_cloud(cloud: PointCloud, path, binary: bool = True) -> None:
     try:
         write_atomic(path, lambda stream: writer(cloud, stream, binary))
     except OSError as exc:
-        raise PointCloudError(f"{path}: cannot write ({_one_line(exc)})") from exc
+        raise PointCloudError(f"{path}: cannot write ({one_line(exc)})") from exc
 
 
 def _handler_for(handlers: dict, path: Path):
@@ -106,16 +107,12 @@ def _run_reader(reader: Callable[[Path], RawCloud], path: Path) -> RawCloud:
     except PointCloudError:
         raise
     except _FormatError as exc:
-        raise PointCloudError(f"{path}: {_one_line(exc)}") from exc
+        raise PointCloudError(f"{path}: {one_line(exc)}") from exc
     except UnicodeDecodeError as exc:
-        raise PointCloudError(f"{path}: not a text file ({_one_line(exc)})") from exc
+        raise PointCloudError(f"{path}: not a text file ({one_line(exc)})") from exc
     except (ValueError, TypeError, IndexError, KeyError, EOFError, OSError) as exc:
         # np.frombuffer, np.load, float() and int() report corrupt data this way.
-        raise PointCloudError(f"{path}: corrupt or truncated file ({_one_line(exc)})") from exc
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
+        raise PointCloudError(f"{path}: corrupt or truncated file ({one_line(exc)})") from exc
 
 
 def _read_header_line(stream: BinaryIO, kind: str) -> str:

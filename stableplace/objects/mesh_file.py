@@ -10,12 +10,7 @@ from pathlib import Path
 
 import trimesh
 
-from stableplace.errors import MeshError
-
-
-def one_line(text: str) -> str:
-    """Collapse a (possibly multi-line) exception text so the message fits on one line."""
-    return " ".join(str(text).split())
+from stableplace.errors import MeshError, one_line
 
 
 def read_mesh_file(path: Path, label: str) -> trimesh.Trimesh:
