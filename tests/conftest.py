@@ -79,7 +79,8 @@ def tiny_dataset(tmp_path_factory, solids):
 @pytest.fixture(scope="package")
 def weights_folder(tiny_dataset, tmp_path_factory):
     """G, R and D trained for two steps: enough to exercise files and the CLI."""
-    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.checkpoints import TrainConfig
+    from stableplace.training.loop import Trainer
     from stableplace.training.stages import SampleSizes
     root = tmp_path_factory.mktemp("weights")
     for stage in ("generator", "refiner", "discriminator"):

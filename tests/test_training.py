@@ -152,7 +152,8 @@ def test_train_cli_runs_an_epoch_and_resumes(tiny_dataset, tmp_path):
 
 
 def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
-    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.checkpoints import TrainConfig
+    from stableplace.training.loop import Trainer
     config = TrainConfig(stage="generator", epochs=2, steps_per_epoch=3, batch_size=2,
                          validation_batches=1, checkpoint_every=2, sizes=SIZES)
     stop_at = 4
@@ -183,7 +184,8 @@ def test_interrupted_run_resumes_from_its_checkpoint(tiny_dataset, tmp_path):
 
 
 def test_init_from_starts_at_another_runs_weights(tiny_dataset, tmp_path):
-    from stableplace.training.loop import TrainConfig, Trainer
+    from stableplace.training.checkpoints import TrainConfig
+    from stableplace.training.loop import Trainer
     first = TrainConfig(stage="discriminator", epochs=1, steps_per_epoch=1, batch_size=2,
                         validation_batches=1, sizes=SIZES)
     Trainer(first, tiny_dataset, tmp_path / "first").run()

@@ -63,13 +63,14 @@ def evaluate_object(record: ObjectRecord, config: EvaluationConfig,
         ours, pn2 = outputs["ours"].extra["all"], outputs["d_pn2"].extra["all"]
         pick = rng.permutation(len(ours))[:PR_SAMPLES]
         checked["pr"] = [ours[i] for i in pick]
-    poses = [p.object_pose(pose_in) for placements in checked.values() for p in placements]
-    outcomes = iter(check_placements(record.obj, poses))
-    for method, placements in checked.items():
+    poses = {method: [p.object_pose(pose_in) for p in placements]
+             for method, placements in checked.items()}
+    outcomes = iter(check_placements(record.obj, [p for ps in poses.values() for p in ps]))
+    for method in checked:
         stable, types = [], []
-        for placement in placements:
+        for pose in poses[method]:
             stable.append(bool(next(outcomes).stable))
-            down = placement.object_pose(pose_in).rotation.T @ np.array([0.0, 0.0, -1.0])
+            down = pose.rotation.T @ np.array([0.0, 0.0, -1.0])
             types.append(metrics.matched_types(down, type_down, type_owner)[0])
         if method == "pr":
             result["pr"] = {"stable": stable,

@@ -32,9 +32,7 @@ from stableplace.training.checkpoints import (CHECKPOINT, CONFIG, WEIGHTS, Train
 from stableplace.training.data import StageSamples, data_fingerprint, load_records
 from stableplace.training.stages import make_stage
 
-# TrainConfig and load_model live in training.checkpoints; named here too for code that
-# imported them from the loop before.
-__all__ = ["TrainConfig", "Trainer", "load_model", "plot_losses"]
+__all__ = ["Trainer", "plot_losses"]
 
 
 def _collate(items: list[dict]) -> dict[str, torch.Tensor]:
