@@ -88,6 +88,28 @@ class PointCloud:
         return PointCloud(self.points[index], normals, min_points=self.min_points)
 
 
+def as_point_cloud(cloud, label: str = "point cloud") -> PointCloud:
+    """Anything cloud-like as a :class:`PointCloud`: a PointCloud itself, an (N, 3) array,
+    or an object with ``.points`` and optionally ``.normals`` (an Open3D cloud, say).
+
+    Raises:
+        PointCloudError: one line, for what :func:`validate_points` refuses.
+    """
+    if isinstance(cloud, PointCloud):
+        return cloud
+    if hasattr(cloud, "points"):
+        normals = getattr(cloud, "normals", None)
+        normals = None if normals is None or len(np.asarray(normals)) == 0 \
+            else np.asarray(normals)
+        return PointCloud(np.asarray(cloud.points), normals)
+    try:
+        points = np.asarray(cloud, dtype=float)
+    except (TypeError, ValueError):
+        raise PointCloudError(f"{label}: expected an (N, 3) array, an object with .points "
+                              f"or a PointCloud, got {type(cloud).__name__}") from None
+    return PointCloud(points)
+
+
 def validate_points(
     points,
     normals=None,

@@ -14,6 +14,9 @@ operations on G's and R's outputs), :mod:`.filters`, :mod:`.grouping`, :mod:`.pi
 (the stages in order), :mod:`.verify` (simulation of a known object).
 """
 
+import sys
+import types
+
 from stableplace.predict.config import PredictConfig
 from stableplace.predict.filters import (
                                          agrees_with_cloud_hull,
@@ -30,10 +33,24 @@ from stableplace.predict.orientations import (
 )
 from stableplace.predict.pipeline import Candidates, NormalisedInput, Pipeline
 from stableplace.predict.placement import SCORE_THRESHOLD, Placement, Prediction
+from stableplace.predict.poses import PlacementPose, PlacementResult
 from stableplace.predict.verify import verify
 
 __all__ = ["SCORE_THRESHOLD", "Candidates", "NormalisedInput", "Pipeline", "Placement",
-           "PredictConfig", "Prediction", "agrees_with_cloud_hull", "gravity_directions",
+           "PlacementPose", "PlacementResult", "PredictConfig", "Prediction", "agrees_with_cloud_hull", "gravity_directions",
            "limit_correction", "lowest_point_plane", "prefer_higher_score",
            "prune_orientations", "rescue_uncovered_hull_rests", "rest_on_lowest_point",
            "rests_with_margin", "verify"]
+
+
+class _CallableModule(types.ModuleType):
+    """``stableplace.predict`` is this package and also the function a user calls first,
+    ``stableplace.predict(points)`` (:func:`stableplace.predict.api.predict_placements`):
+    a package cannot share its name with a function, so the package is callable."""
+
+    def __call__(self, points, **options):
+        from stableplace.predict.api import predict_placements
+        return predict_placements(points, **options)
+
+
+sys.modules[__name__].__class__ = _CallableModule
