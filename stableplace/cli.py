@@ -260,6 +260,60 @@ def observe_command(
     typer.echo(f"{len(cloud)} points from {views} views -> {out}")
 
 
+# -- segment ------------------------------------------------------------------------------
+@app.command("segment")
+def segment_command(
+        scene: Path = typer.Argument(..., help="Scene cloud (.ply .pcd .npy .xyz): table "
+                                               "and objects, any frame."),
+        out: Path = typer.Option(..., "-o", "--out", help="Object cloud in the table frame: "
+                                                          ".ply, .pcd, .npy, .xyz"),
+        near: Optional[str] = typer.Option(None, help="X,Y,Z (input frame, metres): take "
+                                                      "the object nearest this point."),
+        table_out: Optional[Path] = typer.Option(None, help="Also write table_from_input, "
+                                                            "the plane and the clusters as "
+                                                            "JSON here."),
+        as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
+    """Find the table in a scene cloud and cut out the object standing on it."""
+    from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud, write_cloud
+    from stableplace.perception.segment import segment
+    if out.suffix.lower() not in CLOUD_SUFFIXES:
+        raise StableplaceError(f"{out}: unsupported cloud format; use one of "
+                               f"{', '.join(CLOUD_SUFFIXES)}")
+    check_output_file(out)
+    if table_out is not None:
+        check_output_file(table_out, "--table-out")
+    point = None if near is None else _parse_point(near, "--near")
+    cloud = read_cloud(scene)
+    result = segment(cloud, near=point)
+    data = {"input": str(scene), "output": str(out), **result.to_dict()}
+    write_cloud(result.object_cloud, out)
+    if table_out is not None:
+        from stableplace.io import write_json_atomic
+        write_json_atomic(table_out, data)
+    if as_json:
+        _print_json(data)
+        return
+    chosen = next(k for k, c in enumerate(result.clusters) if c.chosen)
+    typer.echo(f"{len(result.object_cloud)} of {len(cloud)} points: cluster {chosen + 1} of "
+               f"{len(result.clusters)} -> {out}")
+    typer.echo("table_from_input:")
+    for row in result.table_from_input.matrix:
+        typer.echo("  " + " ".join(f"{v:+.6f}" for v in row))
+
+
+def _parse_point(text: str, option: str):
+    """``X,Y,Z`` as a (3,) array."""
+    import numpy as np
+    try:
+        point = np.array([float(v) for v in split_list(text)])
+    except ValueError:
+        point = np.empty(0)
+    if point.shape != (3,) or not np.isfinite(point).all():
+        raise StableplaceError(f"{option} must be X,Y,Z (three numbers in metres), got "
+                               f"{text!r}")
+    return point
+
+
 # -- predict ------------------------------------------------------------------------------
 @app.command("predict")
 def predict_command(

@@ -88,6 +88,34 @@ class PointCloud:
         return PointCloud(self.points[index], normals, min_points=self.min_points)
 
 
+def as_point_cloud(cloud, label: str = "point cloud") -> PointCloud:
+    """Any cloud-like value as a validated :class:`PointCloud`: the one place that coerces.
+
+    Accepted: a :class:`PointCloud` (returned as is); an (N, 3) array-like of points, or
+    (N, 6) with unit normals in columns 4-6 (as NPY files hold them); an object with a
+    ``points`` attribute and optionally ``normals`` of the same shape (an Open3D
+    ``PointCloud``, whose empty ``normals`` mean none).
+
+    Raises:
+        PointCloudError: one line starting with ``label`` for anything else, or for what
+            :func:`validate_points` rejects.
+    """
+    if isinstance(cloud, PointCloud):
+        return cloud
+    if hasattr(cloud, "points"):
+        points = _as_float_array(cloud.points, label, "points")
+        normals = getattr(cloud, "normals", None)
+        if normals is not None:
+            normals = _as_float_array(normals, label, "normals")
+            # Open3D keeps an empty normals array on a cloud without normals.
+            normals = normals if normals.size else None
+        return PointCloud(*validate_points(points, normals, label))
+    table = _as_float_array(cloud, label, "points")
+    if table.ndim == 2 and table.shape[1] == 6:
+        return PointCloud(*validate_points(table[:, :3], table[:, 3:], label))
+    return PointCloud(*validate_points(table, None, label))
+
+
 def validate_points(
     points,
     normals=None,
