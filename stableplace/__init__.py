@@ -25,7 +25,8 @@ SUBMODULES = ("cli", "dataset", "demo", "evaluate", "geometry", "grasping", "mod
 
 #: What ``from stableplace import *`` binds: the entry points and the user-facing sub-packages.
 __all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe",
-           "segment", "dataset", "evaluate", "geometry", "grasping", "objects", "predict", "regrasp", "sim"]
+           "segment", "dataset", "evaluate", "geometry", "grasping", "objects", "predict",
+           "regrasp", "sim"]
 
 
 def __getattr__(name):

@@ -37,7 +37,8 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from stableplace.errors import StableplaceError
-from stableplace.geometry.pointcloud import MIN_POINTS, PointCloud, as_point_cloud
+from stableplace.geometry.pointcloud import (MIN_POINTS, PointCloud, as_point_cloud,
+                                             estimate_normals)
 from stableplace.geometry.pose import Pose
 
 #: Seed of the default generator, so that a plain call gives the same result every time.
@@ -67,6 +68,12 @@ AMBIGUOUS_RATIO = 0.8
 #: A support plane reaches beyond what stands on it: at least this share of its inliers
 #: lie outside the footprint (projected convex hull) of the off-plane points.
 SURROUND_SHARE = 0.2
+#: find_table: the inliers outside the footprint reach this far beyond it (90th percentile),
+#: metres: a table, not the rim of a screw's head around its shank.
+SURROUND_REACH = 0.005
+#: find_table: each of this many sectors around the footprint holds inliers outside it: a
+#: table surrounds its objects, an overhanging face sticks out on some sides only.
+SURROUND_SECTORS = 8
 #: How far outside the footprint (in spacings) an inlier must be to count as outside.
 FOOTPRINT_MARGIN_SPACINGS = 3.0
 #: With normals, a table's inliers have normals along the plane's: median |n_i · n| above this.
@@ -75,6 +82,8 @@ NORMAL_AGREEMENT = 0.8
 ONE_SIDE_SHARE = 0.95
 #: find_table tries the largest plane, then the largest of the rest, this many times.
 FIND_TABLE_ATTEMPTS = 3
+#: Inliers whose normals find_table estimates when the cloud has none.
+_NORMAL_SAMPLES = 1000
 #: Points the spacing is measured at (a random subset).
 _SPACING_SAMPLES = 2000
 #: Rows of the (hypotheses, points) distance matrix computed at once.
@@ -215,6 +224,10 @@ def segment(cloud, near=None, rng: np.random.Generator | None = None) -> Segment
     plane = _oriented(plane, cloud)
     heights = plane.heights(points)
     above = np.flatnonzero(heights > plane.margin)
+    below = np.flatnonzero(heights < -plane.margin)
+    if len(above) < MIN_POINTS and len(below) >= MIN_POINTS and \
+            outside_footprint_share(plane, points, below) < SURROUND_SHARE:
+        above = below      # the plane is an object's face, the object behind it
     if len(above) < MIN_POINTS:
         raise SegmentationError(
             f"nothing stands on the support plane: {len(above)} points lie more than "
@@ -245,11 +258,12 @@ def find_table(cloud, rng: np.random.Generator | None = None) -> Plane | None:
     """The support plane a cloud still holds, or None for an object-only cloud.
 
     A plane counts as a table when (i) it holds ``MIN_PLANE_SHARE`` of the points; (ii)
-    with normals, its inliers' normals lie along its own (median |n_i·n| ≥
-    ``NORMAL_AGREEMENT``); (iii) at least ``ONE_SIDE_SHARE`` of the points off it lie on one
+    its inliers' normals (the cloud's, or estimated on a sample of them) lie along its own
+    (median |n_i·n| ≥ ``NORMAL_AGREEMENT``); (iii) at least ``ONE_SIDE_SHARE`` of the points off it lie on one
     side, the side its inliers' normals face when the cloud has normals; (iv) at least
-    ``SURROUND_SHARE`` of its inliers lie outside the footprint of the points off it, by
-    more than ``FOOTPRINT_MARGIN_SPACINGS`` spacings. A table surrounds what stands on it;
+    ``SURROUND_SHARE`` of its inliers lie outside the footprint (projected convex hull) of
+    the points off it, by more than ``FOOTPRINT_MARGIN_SPACINGS`` spacings, reaching
+    ``SURROUND_REACH`` beyond it and found in all ``SURROUND_SECTORS`` directions. A table surrounds what stands on it;
     an object's own flat face never reaches past the object's outline, and the rest of an
     object lies behind its faces. The largest plane is tried, then the largest of the
     points left, ``FIND_TABLE_ATTEMPTS`` times in all.
@@ -272,7 +286,7 @@ def find_table(cloud, rng: np.random.Generator | None = None) -> Plane | None:
         inliers = np.zeros(len(points), dtype=bool)
         inliers[left[plane.inliers]] = True
         plane = replace(plane, inliers=inliers)
-        table = _as_table(plane, cloud)
+        table = _as_table(plane, cloud, rng)
         if table is not None:
             return table
         left = left[~plane.inliers[left]]
@@ -427,28 +441,64 @@ def outside_footprint_share(plane: Plane, points: np.ndarray, off: np.ndarray) -
     """Share of the plane's inliers lying outside the footprint of the points ``off``
     (an index array): the convex hull of their projections onto the plane, grown by
     ``FOOTPRINT_MARGIN_SPACINGS`` spacings. 1 when the footprint has no area."""
-    inliers = points[plane.inliers]
-    if len(inliers) == 0:
+    distances, _ = _footprint_distances(plane, points, off)
+    if distances is None:
+        return 1.0
+    if len(distances) == 0:
         return 0.0
+    return float(np.mean(distances > FOOTPRINT_MARGIN_SPACINGS * plane.spacing))
+
+
+def _footprint_distances(plane: Plane, points: np.ndarray, off: np.ndarray
+                         ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """How far (M,) each inlier lies outside the footprint of ``off`` (negative: inside),
+    and the inliers' directions (M, 2) from the footprint's centre, in the plane;
+    (None, None) when the footprint has no area."""
     u = _projected_axis(np.eye(3)[int(np.argmin(np.abs(plane.normal)))], plane.normal)
     u /= np.linalg.norm(u)
     basis = np.stack([u, np.cross(plane.normal, u)], axis=1)            # (3, 2)
     try:
         hull = ConvexHull(points[off] @ basis)
     except (QhullError, ValueError):     # fewer than 3 points, or all on a line
-        return 1.0
+        return None, None
+    flat = points[plane.inliers] @ basis
     # Qhull's facet equations have unit outward normals: a·x + b·y + c > 0 is outside.
-    distances = inliers @ basis @ hull.equations[:, :2].T + hull.equations[:, 2]
-    outside = distances.max(axis=1) > FOOTPRINT_MARGIN_SPACINGS * plane.spacing
-    return float(np.mean(outside))
+    distances = (flat @ hull.equations[:, :2].T + hull.equations[:, 2]).max(axis=1)
+    return distances, flat - hull.points[hull.vertices].mean(axis=0)
 
 
-def _as_table(plane: Plane, cloud: PointCloud) -> Plane | None:
-    """``plane`` oriented toward the objects if it passes find_table's tests, else None."""
+def _surrounds(plane: Plane, points: np.ndarray, off: np.ndarray) -> bool:
+    """find_table's test (iv): the inliers reach beyond the footprint of ``off`` all around
+    it and by more than ``SURROUND_REACH``."""
+    distances, directions = _footprint_distances(plane, points, off)
+    if distances is None:
+        return True
+    outside = distances > FOOTPRINT_MARGIN_SPACINGS * plane.spacing
+    if len(distances) == 0 or np.mean(outside) < SURROUND_SHARE:
+        return False
+    if np.percentile(distances[outside], 90) < SURROUND_REACH:
+        return False
+    angles = np.arctan2(directions[outside, 1], directions[outside, 0])
+    sectors = np.bincount(((angles + np.pi) / (2 * np.pi) * SURROUND_SECTORS).astype(int)
+                          % SURROUND_SECTORS, minlength=SURROUND_SECTORS)
+    return bool(np.all(sectors >= CLUSTER_MIN_SAMPLES))
+
+
+def _inlier_normals(plane: Plane, cloud: PointCloud, rng: np.random.Generator) -> np.ndarray:
+    """Normals (M, 3) of the plane's inliers: the cloud's own, or else estimated (PCA) on a
+    random subset of ``_NORMAL_SAMPLES`` of them. A slab cut through walls that happens to
+    hold many points then shows the walls' normals, not the slab's."""
+    inliers = np.flatnonzero(plane.inliers)
     if cloud.normals is not None:
-        along = np.abs(cloud.normals[plane.inliers] @ plane.normal)
-        if np.median(along) < NORMAL_AGREEMENT:
-            return None
+        return cloud.normals[inliers]
+    sample = cloud.points[rng.choice(inliers, min(len(inliers), _NORMAL_SAMPLES), replace=False)]
+    return estimate_normals(sample, k=16)
+
+
+def _as_table(plane: Plane, cloud: PointCloud, rng: np.random.Generator) -> Plane | None:
+    """``plane`` oriented toward the objects if it passes find_table's tests, else None."""
+    if np.median(np.abs(_inlier_normals(plane, cloud, rng) @ plane.normal)) < NORMAL_AGREEMENT:
+        return None
     plane = _oriented(plane, cloud)
     heights = plane.heights(cloud.points)
     off = np.flatnonzero(np.abs(heights) > plane.margin)
@@ -456,7 +506,7 @@ def _as_table(plane: Plane, cloud: PointCloud) -> Plane | None:
         return None
     if np.mean(heights[off] > 0) < ONE_SIDE_SHARE:
         return None
-    if outside_footprint_share(plane, cloud.points, off) < SURROUND_SHARE:
+    if not _surrounds(plane, cloud.points, off):
         return None
     return plane
 
