@@ -65,6 +65,7 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
              "mesh": root / "box.obj", "file": root / "notes.txt", "empty": root / "empty"}
     box.export(found["mesh"])
     found["file"].write_text("not a folder\n")
+    found.update(bad_scenes(root))
     found["empty"].mkdir()
     good = np.random.default_rng(0).bytes(4096)
     for name, damage in {"random": lambda g: g.write_bytes(good),
@@ -79,6 +80,20 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
         damage(folder / "generator" / "model.pt")
         found[f"weights_{name}"] = folder
     return found
+
+
+def bad_scenes(root: Path) -> dict[str, Path]:
+    """Scene clouds segment must refuse: no plane (a noisy blob), a table with nothing on
+    it, two equal boxes on a table (which one?)."""
+    rng = np.random.default_rng(0)
+    grid = np.stack(np.meshgrid(*[np.arange(-0.1, 0.1, 0.003)] * 2), -1).reshape(-1, 2)
+    table = np.column_stack([grid, rng.normal(0, 3e-4, len(grid))])
+    box = np.asarray(trimesh.creation.box((0.03, 0.02, 0.02)).sample(1500, seed=0)) + [0, 0, 0.01]
+    boxes = np.concatenate([table[np.abs(table[:, 0] - 0.0) > 0.05], box - [0.03, 0, 0],
+                            box + [0.03, 0, 0]])
+    return {"blob": write_ply(root / "blob.ply", rng.normal(0, 0.02, (2000, 3))),
+            "bare_table": write_ply(root / "bare_table.ply", table),
+            "two_boxes": write_ply(root / "two_boxes.ply", boxes)}
 
 
 #: (label, arguments with {placeholders} for the inputs and for the output folder "out",
@@ -118,6 +133,17 @@ BAD = [
     ("a bad choice", ["dataset", "build", "--split", "everything", "-o", "{out}/ds"],
      "'everything' is not one of"),
     ("an unknown option", ["predict", "{cloud}", "--nosies", "8"], "No such option"),
+    ("segment: no plane", ["segment", "{blob}", "-o", "{out}/o.ply"], "no support plane"),
+    ("segment: an object-only cloud", ["segment", "{cloud}", "-o", "{out}/o.ply"],
+     "no support plane"),
+    ("segment: nothing on the table", ["segment", "{bare_table}", "-o", "{out}/o.ply"],
+     "nothing stands on the support plane"),
+    ("segment: two equal objects", ["segment", "{two_boxes}", "-o", "{out}/o.ply",
+                                    "--table-out", "{out}/t.json"], "--near"),
+    ("segment --near not a point", ["segment", "{two_boxes}", "-o", "{out}/o.ply", "--near",
+                                    "1,2"], "--near must be X,Y,Z"),
+    ("segment -o not a cloud", ["segment", "{two_boxes}", "-o", "{out}/o.json"],
+     "unsupported cloud format"),
 ]
 
 

@@ -57,7 +57,7 @@ MARGIN_SIGMAS = 4.0
 #: The support plane must hold at least this share of the scene's points.
 MIN_PLANE_SHARE = 0.1
 #: DBSCAN's neighbourhood radius, in point spacings of the points above the table.
-CLUSTER_EPS_SPACINGS = 3.0
+CLUSTER_EPS_SPACINGS = 4.0
 #: DBSCAN's core-point count.
 CLUSTER_MIN_SAMPLES = 5
 #: Clusters smaller than this share of the largest one are noise.
@@ -257,16 +257,22 @@ def segment(cloud, near=None, rng: np.random.Generator | None = None) -> Segment
 def find_table(cloud, rng: np.random.Generator | None = None) -> Plane | None:
     """The support plane a cloud still holds, or None for an object-only cloud.
 
-    A plane counts as a table when (i) it holds ``MIN_PLANE_SHARE`` of the points; (ii)
-    its inliers' normals (the cloud's, or estimated on a sample of them) lie along its own
-    (median |n_i·n| ≥ ``NORMAL_AGREEMENT``); (iii) at least ``ONE_SIDE_SHARE`` of the points off it lie on one
-    side, the side its inliers' normals face when the cloud has normals; (iv) at least
-    ``SURROUND_SHARE`` of its inliers lie outside the footprint (projected convex hull) of
-    the points off it, by more than ``FOOTPRINT_MARGIN_SPACINGS`` spacings, reaching
-    ``SURROUND_REACH`` beyond it and found in all ``SURROUND_SECTORS`` directions. A table surrounds what stands on it;
-    an object's own flat face never reaches past the object's outline, and the rest of an
-    object lies behind its faces. The largest plane is tried, then the largest of the
-    points left, ``FIND_TABLE_ATTEMPTS`` times in all.
+    A plane counts as a table when
+
+    (i) it holds ``MIN_PLANE_SHARE`` of the points;
+    (ii) its inliers' normals (the cloud's, or estimated on a sample of them) lie along its
+    own: median |n_i·n| ≥ ``NORMAL_AGREEMENT``;
+    (iii) at least ``ONE_SIDE_SHARE`` of the points off it lie on one side, the side its
+    inliers' normals face when the cloud has normals;
+    (iv) at least ``SURROUND_SHARE`` of its inliers lie outside the footprint (projected
+    convex hull) of the points off it, by more than ``FOOTPRINT_MARGIN_SPACINGS`` spacings,
+    reaching ``SURROUND_REACH`` beyond it, in all ``SURROUND_SECTORS`` directions.
+
+    A table surrounds what stands on it; an object's own flat face never reaches past the
+    object's outline all around, and the rest of an object lies behind its faces. The
+    largest plane is tried, then the largest of the points left, ``FIND_TABLE_ATTEMPTS``
+    times in all. An object thinner than the margin (a 1 mm washer) cannot be told from
+    the table it lies on.
 
     Returns:
         The table's :class:`Plane` (inliers over the whole cloud), its normal toward the
