@@ -17,7 +17,8 @@ from stableplace.geometry.pointcloud import PointCloud, PointCloudError, as_poin
 from stableplace.geometry.pose import Pose
 from stableplace.perception.segment import (SegmentationError, _count_inliers_naive,
                                             count_inliers, find_table, fit_plane,
-                                            plane_hypotheses, point_spacing, segment)
+                                            plane_hypotheses, point_spacing, segment,
+                                            table_frame)
 
 #: Parts with large flat faces, the hardest case for find_table's false positives.
 FLAT_FACED = ("t_nut", "square_nut", "hex_nut", "angle_bracket", "key", "spur_gear",
@@ -238,3 +239,33 @@ def test_segment_command_writes_the_object_and_the_frame(parts, tmp_path):
     assert np.allclose(printed["table_from_input"], expected.table_from_input.matrix,
                        atol=1e-8)
     assert np.allclose(read_cloud(out).points, expected.object_cloud.points)
+
+
+def test_segment_command_takes_near_and_prints_the_frame(parts, tmp_path):
+    scene = two_part_scene(parts, 60)
+    scene_file, out = tmp_path / "scene.npy", tmp_path / "small.xyz"
+    write_cloud(scene.cloud, scene_file)
+    near = scene.world_from_table.apply(scene.objects_in_table[1].mean(axis=0))
+    result = subprocess.run([sys.executable, "-m", "stableplace", "segment", str(scene_file),
+                             "-o", str(out), "--near", ",".join(f"{v:.4f}" for v in near)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "table_from_input" in result.stdout and "cluster 2 of 2" in result.stdout
+    small = np.count_nonzero(scene.labels == 2)
+    assert 0.9 * small <= len(read_cloud(out)) <= small
+
+
+@pytest.mark.parametrize("normal", [[1.0, 0.0, 0.0], [0.3, -0.5, 0.8], [0.0, 0.0, -1.0]])
+def test_table_frame_is_right_handed_with_z_along_the_normal(normal):
+    normal = np.array(normal) / np.linalg.norm(normal)
+    centre = np.array([0.2, -0.1, 0.5])
+    frame = table_frame(np.append(normal, -0.3), centre)
+    rotation = frame.rotation
+    assert np.allclose(rotation @ rotation.T, np.eye(3)) and np.linalg.det(rotation) > 0
+    assert np.allclose(rotation[2], normal)
+    origin = frame.inverse().translation
+    assert np.isclose(origin @ normal, 0.3)                 # on the plane
+    assert np.allclose(np.cross(origin - centre, normal), 0.0)   # under the centre
+    x_axis = rotation[0]
+    reference = np.eye(3)[1] if abs(normal[0]) > 0.99 else np.eye(3)[0]
+    assert x_axis @ reference > 0.0 and abs(x_axis @ normal) < 1e-12

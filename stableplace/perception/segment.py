@@ -83,7 +83,7 @@ ONE_SIDE_SHARE = 0.95
 #: find_table tries the largest plane, then the largest of the rest, this many times.
 FIND_TABLE_ATTEMPTS = 3
 #: Inliers whose normals find_table estimates when the cloud has none.
-_NORMAL_SAMPLES = 1000
+_NORMAL_SAMPLES = 300
 #: Points the spacing is measured at (a random subset).
 _SPACING_SAMPLES = 2000
 #: Rows of the (hypotheses, points) distance matrix computed at once.
@@ -225,18 +225,18 @@ def segment(cloud, near=None, rng: np.random.Generator | None = None) -> Segment
     heights = plane.heights(points)
     above = np.flatnonzero(heights > plane.margin)
     below = np.flatnonzero(heights < -plane.margin)
-    if len(above) < MIN_POINTS and len(below) >= MIN_POINTS and \
-            outside_footprint_share(plane, points, below) < SURROUND_SHARE:
-        above = below      # the plane is an object's face, the object behind it
+    # With nothing above and much below, the plane may be an object's top face (its
+    # normals face up, the object lies under it): test the footprint of what lies below.
+    standing = above if len(above) >= MIN_POINTS or len(below) < MIN_POINTS else below
+    if outside_footprint_share(plane, points, standing) < SURROUND_SHARE:
+        raise SegmentationError(
+            f"no support plane found: the largest plane ({held} points) does not extend "
+            "beyond the points off it, so it is an object's face, not a table; an "
+            "object-only cloud needs no segmentation")
     if len(above) < MIN_POINTS:
         raise SegmentationError(
             f"nothing stands on the support plane: {len(above)} points lie more than "
             f"{plane.margin * 1000:.1f} mm above it (need {MIN_POINTS})")
-    if outside_footprint_share(plane, points, above) < SURROUND_SHARE:
-        raise SegmentationError(
-            f"no support plane found: the largest plane ({held} points) does not extend "
-            "beyond what stands on it, so it is an object's face, not a table; an "
-            "object-only cloud needs no segmentation")
     members = _clusters(points[above], rng)
     if not members:
         raise SegmentationError(
