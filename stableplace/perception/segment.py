@@ -10,7 +10,7 @@ at z = 0 (docs/concepts.md). The steps:
    one is refined by least squares on its inliers. The sensor noise σ is then measured as
    the robust spread (1.4826 × median absolute residual) of the inliers, and the plane is
    refitted on the points within ``INLIER_SIGMAS`` σ of it (at least a quarter, at most
-   two spacings).
+   two spacings; the coarse distance doubles, up to three times, while 3 σ fills it).
 2. **Orientation.** The plane's normal is turned toward the cameras: the side the inliers'
    normals face when the cloud has normals (a fused cloud's normals face the cameras),
    else the side where most of the off-plane points (the objects) lie.
@@ -50,6 +50,10 @@ RANSAC_HYPOTHESES = 512
 RANSAC_SCORED_POINTS = 4000
 #: Inlier distance while scoring proposals, in point spacings (the noise is not known yet).
 COARSE_THRESHOLD_SPACINGS = 2.0
+#: Times the coarse distance may double when the noise fills it (noise ≫ spacing).
+_WIDENINGS = 3
+#: ...as long as the widened slab stays flat: its thickness (see _thickness) below this.
+_MAX_THICKNESS = 0.1
 #: Inlier distance of the refined plane, in noise sigmas.
 INLIER_SIGMAS = 3.0
 #: Points higher than this many noise sigmas above the plane are off it.
@@ -365,6 +369,17 @@ def fit_plane(points, spacing: float, rng: np.random.Generator) -> Plane | None:
         return None
     equation = _least_squares_plane(points[inliers])
     noise = _robust_sigma(points[inliers] @ equation[:3] + equation[3])
+    for _ in range(_WIDENINGS):
+        # Noise of the order of the coarse distance is cut short by it and so measured
+        # too small: widen the distance until it holds INLIER_SIGMAS σ.
+        if INLIER_SIGMAS * noise < 0.8 * coarse:
+            break
+        wider = np.abs(points @ equation[:3] + equation[3]) < 2.0 * coarse
+        if _thickness(points[wider]) > _MAX_THICKNESS:
+            break             # a blob, not a noisy plane: keep the narrower slab
+        coarse, inliers = 2.0 * coarse, wider
+        equation = _least_squares_plane(points[inliers])
+        noise = _robust_sigma(points[inliers] @ equation[:3] + equation[3])
     threshold = float(np.clip(INLIER_SIGMAS * noise, 0.25 * spacing, coarse))
     inliers = np.abs(points @ equation[:3] + equation[3]) < threshold
     if inliers.sum() < 3:
@@ -425,6 +440,14 @@ def _least_squares_plane(points: np.ndarray) -> np.ndarray:
     _, eigenvectors = np.linalg.eigh(centred.T @ centred)
     normal = eigenvectors[:, 0]
     return np.append(normal, -normal @ centre)
+
+
+def _thickness(points: np.ndarray) -> float:
+    """Spread of points (M, 3) across their best plane relative to their spread along it
+    (least over middle singular value): 0 for a plane, about 1 for a ball."""
+    centred = points - points.mean(axis=0)
+    eigenvalues = np.linalg.eigvalsh(centred.T @ centred)
+    return float(np.sqrt(max(eigenvalues[0], 0.0) / max(eigenvalues[1], 1e-300)))
 
 
 def _robust_sigma(residuals: np.ndarray) -> float:
