@@ -63,6 +63,19 @@ def test_plane_and_table_frame_match_the_truth(parts, seed):
     assert 0.0 < result.noise < 0.001 and result.margin < 0.002
 
 
+@pytest.mark.parametrize("noise", [1e-4, 1.5e-3])
+def test_the_noise_is_measured_on_the_table(parts, noise):
+    """Noise well under and well over the point spacing (1.5 mm here)."""
+    rng = np.random.default_rng(7)
+    scene = make_scene(parts, [(0.0, 0.0), (0.06, 0.025)], rng, random_world(rng),
+                       noise=noise)
+    result = segment(scene.cloud)
+    assert abs(result.noise / noise - 1.0) < 0.2
+    difference = result.table_from_input @ scene.world_from_table
+    assert difference.rotation[2, 2] > ONE_DEGREE and abs(difference.translation[2]) < 0.002
+    assert np.mean(scene.labels[result.object_index] == 1) > 0.99
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_the_object_cloud_is_the_part_in_the_table_frame(parts, seed):
     scene = two_part_scene(parts, 10 + seed)
