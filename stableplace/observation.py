@@ -1,4 +1,5 @@
-"""``stableplace.observe``: the point cloud a robot would see of an object on the table."""
+"""``stableplace.observe``: the point cloud a robot would see of an object on the table;
+``observe_frames``: the depth frames its cameras take of the whole scene."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from stableplace.errors import StableplaceError
 from stableplace.geometry.pointcloud import PointCloud
@@ -13,7 +15,8 @@ from stableplace.geometry.pose import Pose
 from stableplace.objects.rigid import RigidObject
 from stableplace.objects.spec import resolve_object
 from stableplace.sim.drops import DropConfig, drop_object
-from stableplace.sim.observe import ObservationConfig, observe_placement
+from stableplace.perception.frames import DepthFrame, write_frames
+from stableplace.sim.observe import ObservationConfig, observe_placement, observe_scene
 from stableplace.sim.world import resting_position
 
 #: Drops used to find an object's placement types when a type is asked for by id.
@@ -76,15 +79,115 @@ def observe(source: RigidObject | str | Path, placement: str | int = "initial",
     obj = resolve_object(source, scale)
     place_rng, camera_rng = (np.random.default_rng(s)
                              for s in np.random.SeedSequence(seed).spawn(2))
+    pose = chosen_placement(obj, placement, place_rng)
+    return observe_placement(obj, pose, _config(config, views, noise), camera_rng), pose
+
+
+def chosen_placement(obj: RigidObject, placement: str | int, rng: np.random.Generator) -> Pose:
+    """The pose ``placement`` names: ``"initial"`` or a placement type id (see :func:`observe`)."""
     if placement == "initial":
-        pose = initial_placement(obj, place_rng)
-    else:
-        try:
-            type_id = int(placement)
-        except ValueError:
-            raise StableplaceError(f"placement must be 'initial' or a type id, got "
-                                   f"{placement!r}") from None
-        pose = type_placement(obj, type_id, place_rng)
+        return initial_placement(obj, rng)
+    try:
+        type_id = int(placement)
+    except ValueError:
+        raise StableplaceError(f"placement must be 'initial' or a type id, got "
+                               f"{placement!r}") from None
+    return type_placement(obj, type_id, rng)
+
+
+def _config(config: ObservationConfig | None, views: int, noise: bool) -> ObservationConfig:
     base = config or ObservationConfig()
-    config = replace(base, views=views, noise=replace(base.noise, enabled=noise))
-    return observe_placement(obj, pose, config, camera_rng), pose
+    return replace(base, views=views, noise=replace(base.noise, enabled=noise))
+
+
+def observe_frames(source: RigidObject | str | Path, folder, placement: str | int = "initial",
+                   views: int = 6, noise: bool = False, seed: int = 0, scale: float = 1.0,
+                   beside: RigidObject | str | Path | None = None,
+                   beside_offset: tuple[float, float] | None = None,
+                   table_pose: Pose | None = None, config: ObservationConfig | None = None
+                   ) -> tuple[list[DepthFrame], Pose]:
+    """Write the depth frames simulated cameras take of the whole scene as a camera folder.
+
+    The scene is the table, the object (placed as :func:`observe` places it: the same
+    ``seed`` gives the same pose and the same cameras) and optionally a second object
+    ``beside``, resting where one of its drops came to rest, at ``beside_offset`` (x, y in
+    metres, table frame, from the first object's centre of mass to the second's; default:
+    a seeded direction, 10 cm away or farther if the two would touch). The frames follow
+    :mod:`stableplace.perception.frames`: 16-bit PNG depth in units of
+    ``FRAMES_DEPTH_SCALE``, 0 where nothing is within the cameras' 2 m. With ``noise``
+    they carry :class:`~stableplace.sim.camera.DepthNoise` and holes at depth edges.
+
+    Args:
+        table_pose: the table frame's pose in the written world frame (default identity:
+            the table is z = 0); every camera_to_world and the returned pose are in that
+            world frame.
+
+    Returns:
+        The frames as written, and the first object's pose (object → written world).
+
+    Raises:
+        StableplaceError: bad ``source``, ``beside`` or ``placement``, ``views`` < 1, a
+            ``beside_offset`` that makes the two objects overlap.
+    """
+    if views < 1:
+        raise StableplaceError(f"views must be at least 1, got {views}")
+    obj = resolve_object(source, scale)
+    place_rng, camera_rng, beside_rng = (np.random.default_rng(s)
+                                         for s in np.random.SeedSequence(seed).spawn(3))
+    pose = chosen_placement(obj, placement, place_rng)
+    objects = [(obj, pose)]
+    if beside is not None:
+        second = resolve_object(beside, scale)
+        objects.append((second, beside_placement(obj, pose, second, beside_offset,
+                                                 beside_rng)))
+    table_pose = table_pose or Pose.identity()
+    frames = [replace(frame, camera_to_world=table_pose @ frame.camera_to_world)
+              for frame in observe_scene(objects, _config(config, views, noise), camera_rng)]
+    write_frames(folder, frames, depth_scale=FRAMES_DEPTH_SCALE)
+    return frames, table_pose @ pose
+
+
+#: Depth unit (m) of simulated frames: 0.1 mm, the finest a 16-bit PNG allows up to 6.5 m.
+FRAMES_DEPTH_SCALE = 1e-4
+#: Default distance (m) between the two objects' centres of mass, and the least gap (m)
+#: between their footprints' bounding circles.
+BESIDE_DISTANCE = 0.10
+BESIDE_GAP = 0.02
+
+
+def beside_placement(first: RigidObject, first_pose: Pose, second: RigidObject,
+                     offset: tuple[float, float] | None, rng: np.random.Generator) -> Pose:
+    """A resting pose of ``second`` at ``offset`` (x, y, m) from ``first``'s centre of mass.
+
+    Raises:
+        StableplaceError: the objects' footprints (bounding circles about their centres
+            of mass) would overlap.
+    """
+    resting = initial_placement(second, rng)
+    reach = _footprint_radius(first, first_pose) + _footprint_radius(second, resting)
+    if offset is None:
+        angle = rng.uniform(0.0, 2 * np.pi)
+        distance = max(BESIDE_DISTANCE, reach + BESIDE_GAP)
+        offset = (distance * np.cos(angle), distance * np.sin(angle))
+    offset = np.asarray(offset, dtype=float)
+    if np.linalg.norm(offset) <= reach:
+        raise StableplaceError(f"--beside-offset {offset[0]:g},{offset[1]:g}: the objects "
+                               f"would overlap; put them at least {reach:.3f} m apart")
+    centre = first_pose.apply(first.com)[:2] + offset
+    return Pose(resting.rotation, resting.translation + [centre[0], centre[1], 0.0])
+
+
+def _footprint_radius(obj: RigidObject, pose: Pose) -> float:
+    """Largest horizontal distance of the posed mesh from its centre of mass."""
+    vertices = pose.apply(obj.mesh.vertices)
+    return float(np.linalg.norm(vertices[:, :2] - pose.apply(obj.com)[:2], axis=1).max())
+
+
+def pose_from_xyz_rpy(values) -> Pose:
+    """A pose from ``(x, y, z, roll, pitch, yaw)``: metres, and degrees about the fixed x,
+    y and z axes in that order (rotation = Rz(yaw) · Ry(pitch) · Rx(roll), as in ROS)."""
+    values = np.asarray(values, dtype=float)
+    if values.shape != (6,) or not np.isfinite(values).all():
+        raise StableplaceError(f"a pose needs six numbers X,Y,Z,ROLL,PITCH,YAW, got "
+                               f"{values.size}")
+    return Pose(Rotation.from_euler("xyz", values[3:], degrees=True).as_matrix(), values[:3])

@@ -237,9 +237,11 @@ def voxel_downsample(
     """
     points = _as_points(points)
     keys = _voxel_keys(points, voxel_size)
-    # np.unique over rows sorts the keys lexicographically; `inverse` maps point -> voxel.
+    # np.unique sorts the keys lexicographically; `inverse` maps point -> voxel.
+    linear = _linear_keys(keys)
     _, first, inverse, counts = np.unique(
-        keys, axis=0, return_index=True, return_inverse=True, return_counts=True
+        keys if linear is None else linear, axis=0 if linear is None else None,
+        return_index=True, return_inverse=True, return_counts=True
     )
     inverse = inverse.reshape(-1)  # its shape differs between numpy versions
     out_points = _sum_per_voxel(points, inverse, len(counts)) / counts[:, None]
@@ -254,6 +256,19 @@ def _voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
     if not np.isfinite(voxel_size) or voxel_size <= 0:
         raise ValueError(f"voxel_size must be a positive number, got {voxel_size}")
     return np.floor(points / voxel_size).astype(np.int64)
+
+
+def _linear_keys(keys: np.ndarray) -> np.ndarray | None:
+    """One int64 per (N, 3) voxel key, ordered as the keys are lexicographically (a 1-D
+    unique sorts several times faster than a unique over rows); None when the grid is too
+    large for one int64 (or there are no keys)."""
+    if len(keys) == 0:
+        return None
+    shifted = keys - keys.min(axis=0)
+    sizes = [int(size) + 1 for size in shifted.max(axis=0)]     # Python ints: no overflow
+    if sizes[0] * sizes[1] * sizes[2] >= 2**62:
+        return None
+    return (shifted[:, 0] * sizes[1] + shifted[:, 1]) * sizes[2] + shifted[:, 2]
 
 
 def _sum_per_voxel(values: np.ndarray, inverse: np.ndarray, n_voxels: int) -> np.ndarray:

@@ -3,7 +3,9 @@
 Cameras follow the OpenCV convention (x right, y down, z forward, pinhole intrinsics);
 PyBullet's OpenGL matrices are derived from them here and nowhere else. Depth is rendered
 by PyBullet's software renderer from the object's *visual* mesh, so the cloud shows the
-real (non-convex) surface.
+real (non-convex) surface. Back-projection is the plain pinhole model of
+:mod:`stableplace.perception.frames`; :meth:`Intrinsics.pinhole` gives the intrinsics that
+the rendered images actually follow.
 """
 
 from __future__ import annotations
@@ -12,6 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stableplace.geometry.pose import Pose
+from stableplace.perception.frames import (DepthFrame, PinholeIntrinsics, back_project,
+                                           depth_edges)
 # Through world.py, which silences what PyBullet prints when it is first imported.
 from stableplace.sim.world import Body, World, pybullet
 
@@ -43,6 +48,18 @@ class Intrinsics:
         ])
         return proj.T.ravel().tolist()
 
+    def pinhole(self) -> PinholeIntrinsics:
+        """The plain pinhole intrinsics that PyBullet's rendered images follow.
+
+        Measured, not guessed: PyBullet's TinyRenderer samples pixel (u, v) at image
+        coordinates (u, v + 1) of the model of :meth:`opengl_projection`, i.e. at (u, v) of
+        a pinhole whose cy is one pixel less. With that cy a rendered box back-projects
+        onto its faces to within 1 µm (tests/test_observe.py, tests/test_frames.py), so
+        written frames need no offset, as a real camera's do not.
+        """
+        return PinholeIntrinsics(self.width, self.height, self.fx, self.fy, self.cx,
+                                 self.cy - 1.0)
+
     def linear_depth(self, buffer: np.ndarray) -> np.ndarray:
         """Metric depth along the optical axis from OpenGL's non-linear depth buffer."""
         n, f = self.near, self.far
@@ -55,7 +72,9 @@ class DepthNoise:
 
     Gaussian noise whose standard deviation grows with the square of the depth
     (σ = sigma_base + sigma_quadratic · z²), quantisation of depth to ``quantum`` metres,
-    and a share ``dropout`` of pixels lost at random.
+    and a share ``dropout`` of pixels lost at random. Whole frames
+    (:func:`render_frame`) also lose the pixels next to a depth step larger than
+    ``edge_jump`` × the depth, as structured-light sensors do at object edges.
     """
 
     enabled: bool = False
@@ -63,6 +82,7 @@ class DepthNoise:
     sigma_quadratic: float = 2e-3   # 1/m, i.e. 0.3 mm + 0.3 mm at 0.4 m
     quantum: float = 1e-4           # m
     dropout: float = 0.02
+    edge_jump: float = 0.02
 
     def apply(self, depth: np.ndarray, valid: np.ndarray, rng: np.random.Generator
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -95,6 +115,10 @@ class CameraPose:
         down = np.cross(forward, right)
         return cls(np.stack([right, down, forward], axis=1), eye)
 
+    def as_pose(self) -> Pose:
+        """The camera → world :class:`Pose`."""
+        return Pose(self.rotation, self.position)
+
     def opengl_view(self) -> list[float]:
         """PyBullet view matrix (column-major world → OpenGL camera)."""
         rotation_gl = self.rotation @ _CV_TO_GL
@@ -116,24 +140,24 @@ def render_depth(world: World, intrinsics: Intrinsics, pose: CameraPose
     return intrinsics.linear_depth(depth_buffer), body_ids
 
 
-def back_project(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
-                 pose: CameraPose) -> np.ndarray:
-    """World points (M, 3) of the pixels in ``mask``."""
-    v, u = np.nonzero(mask)
-    z = depth[v, u]
-    # Measured, not guessed: PyBullet's TinyRenderer samples pixel (u, v) at image
-    # coordinates (u, v + 1) of the pinhole model above; with this offset a rendered box
-    # back-projects onto its faces to within 1 µm (tests/test_observe.py).
-    x = (u - intrinsics.cx) * z / intrinsics.fx
-    y = (v + 1.0 - intrinsics.cy) * z / intrinsics.fy
-    camera_points = np.stack([x, y, z], axis=1)
-    return camera_points @ pose.rotation.T + pose.position
-
-
 def object_points(world: World, body: Body, intrinsics: Intrinsics, pose: CameraPose,
                   noise: DepthNoise, rng: np.random.Generator) -> np.ndarray:
     """Points of ``body`` seen by one camera, in the world frame (table pixels removed)."""
     depth, body_ids = render_depth(world, intrinsics, pose)
     valid = (body_ids == body.uid) & (depth < intrinsics.far * 0.999)
     depth, valid = noise.apply(depth, valid, rng)
-    return back_project(depth, valid, intrinsics, pose)
+    return pose.as_pose().apply(back_project(depth, intrinsics.pinhole(), valid))
+
+
+def render_frame(world: World, intrinsics: Intrinsics, pose: CameraPose, noise: DepthNoise,
+                 rng: np.random.Generator) -> DepthFrame:
+    """One camera's depth frame of the whole scene (table and every body), as a real
+    sensor would give it: depth 0 where nothing is within ``intrinsics.far``, and with
+    ``noise`` enabled its artefacts plus holes at depth edges."""
+    depth, _ = render_depth(world, intrinsics, pose)
+    valid = depth < intrinsics.far * 0.999
+    edges = depth_edges(np.where(valid, depth, 0.0), noise.edge_jump)
+    depth, valid = noise.apply(depth, valid, rng)
+    if noise.enabled:
+        valid &= ~edges
+    return DepthFrame(np.where(valid, depth, 0.0), intrinsics.pinhole(), pose.as_pose())

@@ -21,7 +21,9 @@ from stableplace.geometry.pointcloud import (PointCloud, PointCloudError, estima
                                              voxel_downsample)
 from stableplace.geometry.pose import Pose
 from stableplace.objects.rigid import RigidObject
-from stableplace.sim.camera import CameraPose, DepthNoise, Intrinsics, object_points
+from stableplace.perception.frames import DepthFrame
+from stableplace.sim.camera import (CameraPose, DepthNoise, Intrinsics, object_points,
+                                    render_frame)
 from stableplace.sim.world import Body, PhysicsConfig, World
 
 
@@ -86,6 +88,25 @@ def observe_body(world: World, body: Body, config: ObservationConfig,
                                             config.voxel_size(body.obj.extent),
                                             normals=np.concatenate(normals))
     return PointCloud(fused, fused_normals)
+
+
+def observe_scene(objects: list[tuple[RigidObject, Pose]], config: ObservationConfig,
+                  rng: np.random.Generator, physics: PhysicsConfig | None = None
+                  ) -> list[DepthFrame]:
+    """Depth frames of the whole scene: the table and ``objects`` at their poses (object →
+    world), seen by :func:`camera_poses` around the first object's centre of mass.
+
+    The same ``rng`` gives the same cameras as :func:`observe_body` for the first object;
+    the frames' world is the table frame (table z = 0).
+    """
+    with World(physics) as world:
+        for obj, pose in objects:
+            body = world.add_object(obj, visual=True)
+            world.set_pose(body, pose.rotation, pose.translation)
+        first, pose = objects[0]
+        target = pose.apply(first.com)
+        return [render_frame(world, config.intrinsics, camera, config.noise, rng)
+                for camera in camera_poses(target, config, rng)]
 
 
 def observe_placement(obj: RigidObject, pose: Pose, config: ObservationConfig | None = None,
