@@ -6,7 +6,7 @@ placement types, HDF5 storage) → ``models`` / ``training`` (G, R, D) → ``pre
 (point cloud → placements) → ``evaluate`` (the paper's protocol) → ``grasping`` /
 ``regrasp`` (shared grasps, flips with a Panda).
 
-``import stableplace`` is cheap: the sub-packages, :func:`observe` and
+``import stableplace`` is cheap: the sub-packages, :func:`observe`, :func:`fuse` and
 :func:`load_pipeline` are imported on first use, so ``stableplace.predict.Pipeline()``
 works after a plain ``import stableplace`` without starting PyBullet or torch before it
 is needed.
@@ -20,12 +20,12 @@ from stableplace.version import __version__
 
 #: Sub-packages and modules reachable as attributes of ``stableplace``, imported lazily.
 SUBMODULES = ("cli", "dataset", "demo", "evaluate", "geometry", "grasping", "models",
-              "objects", "observation", "parallel", "predict", "regrasp", "render", "sim",
-              "training", "weights")
+              "objects", "observation", "parallel", "perception", "predict", "regrasp",
+              "render", "sim", "training", "weights")
 
 #: What ``from stableplace import *`` binds: the entry points and the user-facing sub-packages.
-__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe", "dataset",
-           "evaluate", "geometry", "grasping", "objects", "predict", "regrasp", "sim"]
+__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe", "fuse",
+           "dataset", "evaluate", "geometry", "grasping", "objects", "predict", "regrasp", "sim"]
 
 
 def __getattr__(name):
@@ -33,6 +33,9 @@ def __getattr__(name):
     if name == "observe":
         from stableplace.observation import observe
         return observe
+    if name == "fuse":
+        from stableplace.perception.fusion import fuse
+        return fuse
     if name == "load_pipeline":
         from stableplace.weights import load_pipeline
         return load_pipeline

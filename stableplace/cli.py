@@ -10,6 +10,7 @@ accepted as hidden aliases for one release (``_alias``).
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 from pathlib import Path
@@ -239,25 +240,98 @@ def dataset_info(path: Path = typer.Argument(..., help="Dataset folder or object
 def observe_command(
         source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF file, or a "
                                                 "catalog part category[:seed]."),
-        out: Path = typer.Option(..., "-o", "--out", help="Cloud file: .ply, .pcd, .npy, .xyz"),
+        out: Optional[Path] = typer.Option(None, "-o", "--out",
+                                           help="Cloud file: .ply, .pcd, .npy, .xyz"),
+        frames: Optional[Path] = typer.Option(None, help="Also (or instead) write the "
+                                              "cameras' depth frames of the whole scene "
+                                              "to this folder."),
         placement: str = typer.Option("initial", help="'initial' or a placement type id."),
         views: int = typer.Option(6, help="Depth cameras around and above the object."),
         depth_noise: bool = typer.Option(False, help="Apply the depth-noise model."),
         seed: int = typer.Option(0, help="Seed of placement, cameras and noise."),
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
+        beside: Optional[str] = typer.Option(None, help="--frames: a second object on the "
+                                             "table (mesh, URDF or category[:seed])."),
+        beside_offset: Optional[str] = typer.Option(None, help="--frames: X,Y (m) from "
+                                                    "the object to the second one."),
+        table_pose: Optional[str] = typer.Option(None, help="The table's pose in the "
+                                                 "written world: X,Y,Z,ROLL,PITCH,YAW "
+                                                 "(m, degrees)."),
+        pose_out: Optional[Path] = typer.Option(None, help="Write the object's pose (JSON, "
+                                                "written world frame) here."),
         old_noise: bool = typer.Option(False, "--noise", hidden=True,
                                        help="Old spelling of --depth-noise.")):
     """Observe an object resting on the table with simulated depth cameras."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, write_cloud
-    from stableplace.observation import observe
+    from stableplace.io import write_json_atomic
+    from stableplace.observation import observe, observe_frames, pose_from_xyz_rpy
+    if out is None and frames is None:
+        raise StableplaceError("give -o CLOUD, --frames DIR or both")
+    if frames is None and (beside is not None or beside_offset is not None):
+        raise StableplaceError("--beside and --beside-offset need --frames")
+    if out is not None:
+        if out.suffix.lower() not in CLOUD_SUFFIXES:
+            raise StableplaceError(f"{out}: unsupported cloud format; use one of "
+                                   f"{', '.join(CLOUD_SUFFIXES)}")
+        check_output_file(out)
+    if frames is not None:
+        check_output_folder(frames, "--frames")
+    if pose_out is not None:
+        check_output_file(pose_out, "--pose-out")
+    world = None if table_pose is None else pose_from_xyz_rpy(
+        _numbers(table_pose, 6, "--table-pose"))
+    offset = None if beside_offset is None else _numbers(beside_offset, 2, "--beside-offset")
+    noise = depth_noise or old_noise
+    if out is not None:
+        cloud, pose = observe(source, placement, views=views, noise=noise, seed=seed,
+                              scale=scale)
+        if world is not None:
+            cloud, pose = cloud.transformed(world.rotation, world.translation), world @ pose
+    if frames is not None:
+        _, pose = observe_frames(source, frames, placement, views=views, noise=noise,
+                                 seed=seed, scale=scale, beside=beside,
+                                 beside_offset=offset, table_pose=world)
+        typer.echo(f"{views} depth frames -> {frames}")
+    if out is not None:
+        write_cloud(cloud, out)
+        typer.echo(f"{len(cloud)} points from {views} views -> {out}")
+    if pose_out is not None:
+        write_json_atomic(pose_out, pose.to_dict())
+
+
+def _numbers(text: str, count: int, option: str) -> list[float]:
+    """``count`` comma-separated numbers, e.g. ``--beside-offset 0.1,0``."""
+    try:
+        values = [float(part) for part in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise StableplaceError(f"{option} needs {count} comma-separated numbers, got "
+                               f"{text!r}")
+    return values
+
+
+# -- fuse ---------------------------------------------------------------------------------
+@app.command("fuse")
+def fuse_command(
+        frames: Path = typer.Argument(..., help="Camera folder: camera.json and depth images."),
+        out: Path = typer.Option(..., "-o", "--out", help="Cloud file: .ply, .pcd, .npy, .xyz"),
+        voxel_size: Optional[float] = typer.Option(None, help="Averaging voxel (m; default "
+                                                   "0.001)."),
+        max_depth: Optional[float] = typer.Option(None, help="Drop readings farther than "
+                                                  "this (m; default 1.0).")):
+    """Fuse a camera folder's depth frames into one world-frame cloud with normals."""
+    from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, write_cloud
+    from stableplace.perception.fusion import fuse
     if out.suffix.lower() not in CLOUD_SUFFIXES:
         raise StableplaceError(f"{out}: unsupported cloud format; use one of "
                                f"{', '.join(CLOUD_SUFFIXES)}")
     check_output_file(out)
-    cloud, _ = observe(source, placement, views=views, noise=depth_noise or old_noise,
-                       seed=seed, scale=scale)
+    given = {name: value for name, value in (("voxel_size", voxel_size),
+                                              ("max_depth", max_depth)) if value is not None}
+    cloud = fuse(frames, **given)
     write_cloud(cloud, out)
-    typer.echo(f"{len(cloud)} points from {views} views -> {out}")
+    typer.echo(f"{len(cloud)} points -> {out}")
 
 
 # -- predict ------------------------------------------------------------------------------

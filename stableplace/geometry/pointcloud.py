@@ -236,20 +236,30 @@ def voxel_downsample(
         when none were given.
     """
     points = _as_points(points)
-    keys = _voxel_keys(points, voxel_size)
-    # np.unique sorts the keys lexicographically; `inverse` maps point -> voxel.
-    linear = _linear_keys(keys)
-    _, first, inverse, counts = np.unique(
-        keys if linear is None else linear, axis=0 if linear is None else None,
-        return_index=True, return_inverse=True, return_counts=True
-    )
-    inverse = inverse.reshape(-1)  # its shape differs between numpy versions
+    first, inverse, counts = _voxel_index(points, voxel_size)
     out_points = _sum_per_voxel(points, inverse, len(counts)) / counts[:, None]
     if normals is None:
         return out_points, None
     normals = _as_points(normals)
     mean_normals = _sum_per_voxel(normals, inverse, len(counts)) / counts[:, None]
     return out_points, _unit_or_fallback(mean_normals, normals[first])
+
+
+def _voxel_index(points, voxel_size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The occupied voxels of the grid, ordered by voxel key.
+
+    Returns:
+        ``(first, inverse, counts)``: per voxel the index of its first point (V,), per
+        point its voxel (N,), per voxel its number of points (V,).
+    """
+    keys = _voxel_keys(_as_points(points), voxel_size)
+    linear = _linear_keys(keys)
+    # np.unique sorts the keys lexicographically; `inverse` maps point -> voxel.
+    _, first, inverse, counts = np.unique(
+        keys if linear is None else linear, axis=0 if linear is None else None,
+        return_index=True, return_inverse=True, return_counts=True
+    )
+    return first, inverse.reshape(-1), counts  # inverse's shape differs between numpy versions
 
 
 def _voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:

@@ -32,6 +32,10 @@ MAX_DEPTH = 1.0
 EDGE_JUMP = 0.03
 #: Image step (pixels) of the tangents that give a pixel's normal.
 NORMAL_STEP = 2
+#: Depth smoothing: window half-width (pixels) and the largest step (share of the depth)
+#: to a neighbour that is averaged in.
+SMOOTH_RADIUS = 1
+SMOOTH_JUMP = 0.01
 #: Free-space check: a point is seen through when it lies this share of the depth (at
 #: least ``FREE_SPACE_VOXELS`` voxels) in front of what another camera measured.
 FREE_SPACE_RATIO = 0.02
@@ -88,6 +92,7 @@ def frame_surface(frame: DepthFrame, max_depth: float) -> tuple[np.ndarray, np.n
     """
     depth = np.where(np.isfinite(frame.depth), frame.depth, 0.0)
     valid = (depth > 0) & (depth <= max_depth) & ~depth_edges(depth, EDGE_JUMP)
+    depth = smooth_depth(np.where(valid, depth, 0.0))
     image = pixel_rays(frame.intrinsics) * depth[:, :, None]
     image[~valid] = np.nan
     s = NORMAL_STEP
@@ -103,6 +108,29 @@ def frame_surface(frame: DepthFrame, max_depth: float) -> tuple[np.ndarray, np.n
     normals[flip] *= -1.0
     pose = frame.camera_to_world
     return pose.apply(points), normals @ pose.rotation.T
+
+
+def smooth_depth(depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth averaged over the ``SMOOTH_RADIUS`` window of each pixel, in inverse
+    depth (exact on planes, whose inverse depth is affine in u, v) and only over
+    neighbours within ``SMOOTH_JUMP`` × the depth (so no step between surfaces is
+    blurred). Pixels without a reading (0) stay 0 and are not used."""
+    r = SMOOTH_RADIUS
+    height, width = depth.shape
+    padded = np.pad(depth, r)
+    total = np.zeros_like(depth)
+    count = np.zeros_like(depth)
+    tolerance = SMOOTH_JUMP * depth
+    for dv in range(2 * r + 1):
+        for du in range(2 * r + 1):
+            neighbour = padded[dv:dv + height, du:du + width]
+            used = (neighbour > 0) & (np.abs(neighbour - depth) <= tolerance)
+            total[used] += 1.0 / neighbour[used]
+            count += used
+    out = np.zeros_like(depth)
+    seen = depth > 0
+    out[seen] = count[seen] / total[seen]
+    return out
 
 
 def seen_through(points: np.ndarray, frames: list[DepthFrame], voxel_size: float
