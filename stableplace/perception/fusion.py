@@ -111,24 +111,34 @@ def frame_surface(frame: DepthFrame, max_depth: float) -> tuple[np.ndarray, np.n
 
 
 def smooth_depth(depth: np.ndarray) -> np.ndarray:
-    """(H, W) depth averaged over the ``SMOOTH_RADIUS`` window of each pixel, in inverse
-    depth (exact on planes, whose inverse depth is affine in u, v) and only over
-    neighbours within ``SMOOTH_JUMP`` × the depth (so no step between surfaces is
-    blurred). Pixels without a reading (0) stay 0 and are not used."""
+    """(H, W) depth averaged, in inverse depth, over each pixel and the pairs of opposite
+    neighbours in its ``SMOOTH_RADIUS`` window that continue its surface.
+
+    Inverse depth is affine in (u, v) on a plane, so the average of a pixel and of pairs
+    symmetric about it is exact on any plane, whatever its slope. A pair is used when both
+    have a reading and its second difference in inverse depth is under ``SMOOTH_JUMP`` /
+    depth (a straight continuation, not a step or a crease). Pixels without a reading (0)
+    stay 0.
+    """
     r = SMOOTH_RADIUS
     height, width = depth.shape
-    padded = np.pad(depth, r)
-    total = np.zeros_like(depth)
-    count = np.zeros_like(depth)
-    tolerance = SMOOTH_JUMP * depth
-    for dv in range(2 * r + 1):
-        for du in range(2 * r + 1):
-            neighbour = padded[dv:dv + height, du:du + width]
-            used = (neighbour > 0) & (np.abs(neighbour - depth) <= tolerance)
-            total[used] += 1.0 / neighbour[used]
-            count += used
-    out = np.zeros_like(depth)
+    inverse = np.zeros_like(depth)
     seen = depth > 0
+    inverse[seen] = 1.0 / depth[seen]
+    padded = np.pad(inverse, r)
+    total, count = inverse.copy(), seen.astype(np.float64)
+    tolerance = SMOOTH_JUMP * inverse        # in inverse depth: jump / d relative to 1 / d
+    # Half of the window's offsets; each stands for the pair (offset, −offset).
+    offsets = [(dv, du) for dv in range(0, r + 1) for du in range(-r, r + 1)
+               if (dv, du) > (0, 0)]
+    for dv, du in offsets:
+        ahead = padded[r + dv:r + dv + height, r + du:r + du + width]
+        behind = padded[r - dv:r - dv + height, r - du:r - du + width]
+        pair = ahead + behind
+        used = seen & (ahead > 0) & (behind > 0) & (np.abs(pair - 2 * inverse) <= tolerance)
+        total += np.where(used, pair, 0.0)
+        count += 2.0 * used
+    out = np.zeros_like(depth)
     out[seen] = count[seen] / total[seen]
     return out
 
