@@ -5,6 +5,7 @@ is what the console script runs, so that the whole file takes seconds; the datas
 is tested with two real processes.
 """
 
+import json
 import os
 import shutil
 import signal
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from PIL import Image
 
 from stableplace import cli
 from stableplace.weights import BUNDLED
@@ -78,6 +80,37 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
             shutil.copytree(BUNDLED / stage, folder / stage)
         damage(folder / "generator" / "model.pt")
         found[f"weights_{name}"] = folder
+    found.update(camera_folders(root))
+    return found
+
+
+def camera_folders(root: Path) -> dict[str, Path]:
+    """A valid camera folder (perception.frames) and copies broken one way each."""
+    from stableplace.geometry.pose import Pose
+    from stableplace.perception.frames import DepthFrame, PinholeIntrinsics, write_frames
+    intrinsics = PinholeIntrinsics(8, 6, 10.0, 10.0, 3.5, 2.5)
+    frame = DepthFrame(np.full((6, 8), 0.5), intrinsics, Pose.identity())
+    good = root / "frames_good"
+    write_frames(good, [frame])
+    camera = json.loads((good / "camera.json").read_text())
+    found = {"frames_good": good}
+
+    def broken(name: str, change) -> None:
+        folder = root / f"frames_{name}"
+        shutil.copytree(good, folder)
+        data = json.loads(json.dumps(camera))
+        text = change(folder, data)
+        (folder / "camera.json").write_text(text if text is not None else json.dumps(data))
+        found[f"frames_{name}"] = folder
+
+    broken("json", lambda folder, data: "{oops")
+    broken("key", lambda folder, data: data.pop("fx") and None)
+    broken("image", lambda folder, data: (folder / "depth_000.png").unlink())
+    broken("8bit", lambda folder, data: Image.fromarray(np.zeros((6, 8), np.uint8)).save(
+        folder / "depth_000.png"))
+    broken("size", lambda folder, data: data.update(width=9))
+    broken("scaled", lambda folder, data: data["frames"][0].update(
+        camera_to_world=(2 * np.eye(4)).tolist()))
     return found
 
 
@@ -118,6 +151,27 @@ BAD = [
     ("a bad choice", ["dataset", "build", "--split", "everything", "-o", "{out}/ds"],
      "'everything' is not one of"),
     ("an unknown option", ["predict", "{cloud}", "--nosies", "8"], "No such option"),
+    ("fuse a folder without camera.json", ["fuse", "{empty}", "-o", "{out}/s.ply"],
+     "camera.json: no such file"),
+    ("fuse a missing folder", ["fuse", "{out}/nothing", "-o", "{out}/s.ply"], "no such folder"),
+    ("fuse bad JSON", ["fuse", "{frames_json}", "-o", "{out}/s.ply"], "not valid JSON"),
+    ("fuse a missing key", ["fuse", "{frames_key}", "-o", "{out}/s.ply"], "missing key 'fx'"),
+    ("fuse a missing image", ["fuse", "{frames_image}", "-o", "{out}/s.ply"], "no such image"),
+    ("fuse 8-bit depth", ["fuse", "{frames_8bit}", "-o", "{out}/s.ply"], "16-bit depth PNG"),
+    ("fuse a wrong image size", ["fuse", "{frames_size}", "-o", "{out}/s.ply"],
+     "camera.json says 9"),
+    ("fuse a scaled camera_to_world", ["fuse", "{frames_scaled}", "-o", "{out}/s.ply"],
+     "not a rigid transform"),
+    ("fuse -o a bad suffix", ["fuse", "{frames_good}", "-o", "{out}/s.txt"],
+     "unsupported cloud format"),
+    ("fuse --voxel-size 0", ["fuse", "{frames_good}", "-o", "{out}/s.ply", "--voxel-size",
+                             "0"], "voxel_size must be a positive"),
+    ("observe without -o or --frames", ["observe", "{mesh}"], "--frames"),
+    ("observe --beside without --frames", ["observe", "{mesh}", "-o", "{out}/c.ply",
+                                           "--beside", "{mesh}"], "need --frames"),
+    ("observe --table-pose of 3 numbers", ["observe", "{mesh}", "--frames", "{out}/f",
+                                           "--table-pose", "1,2,3"], "6 comma-separated"),
+    ("observe --frames a file", ["observe", "{mesh}", "--frames", "{file}"], "is a file"),
 ]
 
 
