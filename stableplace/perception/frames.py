@@ -147,8 +147,9 @@ def read_frames(folder) -> list[DepthFrame]:
     folder = Path(folder)
     path = folder / CAMERA_FILE
     if not folder.is_dir():
-        raise StableplaceError(f"{folder}: no such folder (a camera folder holds "
-                               f"{CAMERA_FILE} and depth images)")
+        problem = "is not a folder" if folder.exists() else "no such folder"
+        raise StableplaceError(f"{folder}: {problem} (a camera folder holds {CAMERA_FILE} "
+                               "and depth images)")
     if not path.is_file():
         raise StableplaceError(f"{path}: no such file (a camera folder needs one)")
     try:
