@@ -4,12 +4,13 @@ Point fusion on a voxel grid, not a TSDF (the reasons are those of
 :mod:`stableplace.sim.observe`: parts of 5–120 mm need sub-millimetre TSDF voxels over a
 whole table). Per frame, every pixel with a reading is kept unless it is beyond
 ``max_depth`` or next to a depth discontinuity (where real sensors put flying pixels
-between the near and the far surface); its normal comes from its neighbours in the image,
-oriented towards the camera. All frames' points and normals are then averaged per voxel,
-which averages the depth noise where frames overlap. Last, a free-space check drops a fused
-point that another camera sees through: one lying clearly in front of the surface that
-camera measured around the point's pixel. The accuracy is measured in
-docs/experiments/2026-12-22-fusion.md.
+between the near and the far surface); its depth is averaged with the neighbours that
+continue its surface (:func:`smooth_depth`: voxel averaging alone cannot average noise
+larger than a voxel) and its normal comes from its neighbours in the image, oriented
+towards the camera. All frames' points and normals are then averaged per voxel. Last, a
+free-space check drops a fused point that another camera sees through: one lying clearly
+in front of the surface that camera measured around the point's pixel. The accuracy is
+measured in docs/experiments/2026-12-22-fusion.md.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from stableplace.errors import StableplaceError
 from stableplace.geometry.pointcloud import PointCloud, voxel_downsample
 from stableplace.perception.frames import DepthFrame, depth_edges, pixel_rays, read_frames
 
-#: Default voxel side (m): a tenth of the smallest parts (5 mm); the object's cloud is
+#: Default voxel side (m): a fifth of the smallest parts (5 mm); the object's cloud is
 #: re-sampled by the predictor anyway.
 VOXEL_SIZE = 1e-3
 #: Default depth limit (m): the table around the parts, not the far side of the room.
@@ -32,8 +33,8 @@ MAX_DEPTH = 1.0
 EDGE_JUMP = 0.03
 #: Image step (pixels) of the tangents that give a pixel's normal.
 NORMAL_STEP = 2
-#: Depth smoothing: window half-width (pixels) and the largest step (share of the depth)
-#: to a neighbour that is averaged in.
+#: Depth smoothing: window half-width (pixels), and the largest second difference of a
+#: pair of opposite neighbours (share of the depth) for the pair to be averaged in.
 SMOOTH_RADIUS = 1
 SMOOTH_JUMP = 0.01
 #: Free-space check: a point is seen through when it lies this share of the depth (at
@@ -87,8 +88,9 @@ def frame_surface(frame: DepthFrame, max_depth: float) -> tuple[np.ndarray, np.n
 
     A pixel is kept when it has a reading up to ``max_depth``, is not next to a
     discontinuity (:func:`depth_edges`, ``EDGE_JUMP``), and its neighbours
-    ``NORMAL_STEP`` pixels left, right, up and down are kept too; its normal is the cross
-    product of the two tangents they span, turned to face the camera.
+    ``NORMAL_STEP`` pixels left, right, up and down are kept too. Its depth is smoothed
+    (:func:`smooth_depth`); its normal is the cross product of the two tangents those
+    neighbours span, turned to face the camera.
     """
     depth = np.where(np.isfinite(frame.depth), frame.depth, 0.0)
     valid = (depth > 0) & (depth <= max_depth) & ~depth_edges(depth, EDGE_JUMP)
