@@ -19,7 +19,8 @@ from stableplace.observation import observe_frames, pose_from_xyz_rpy
 from stableplace.perception.frames import (DepthFrame, PinholeIntrinsics, _back_project_naive,
                                            back_project, depth_edges, read_frames,
                                            write_frames)
-from stableplace.perception.fusion import fuse
+from stableplace.perception.fusion import (_seen_through_naive, _smooth_depth_naive, fuse,
+                                           seen_through, smooth_depth)
 from stableplace.sim.camera import CameraPose, DepthNoise, Intrinsics, render_frame
 from stableplace.sim.world import World, resting_position
 
@@ -150,6 +151,28 @@ def test_fusion_drops_far_readings_and_points_a_camera_sees_through():
     specked = [replace(frames[0], depth=depth), *frames[1:]]
     assert corner_error(fuse(specked).points).max() < 0.01
     assert corner_error(fuse(specked[:1]).points).max() > 0.01
+
+
+def test_depth_smoothing_matches_the_naive_loop_and_is_exact_on_a_sloped_plane():
+    rng = np.random.default_rng(7)
+    depth = rng.uniform(0.4, 0.404, (14, 17))
+    depth[3:6, 4:9] = 0.6                                   # a step
+    depth[rng.random(depth.shape) < 0.1] = 0.0              # holes
+    assert np.allclose(smooth_depth(depth), _smooth_depth_naive(depth), rtol=0, atol=1e-15)
+    # A steep plane: 1/z affine in (u, v).
+    v, u = np.indices((30, 40), dtype=float)
+    plane = 1.0 / (2.5 + 0.03 * u - 0.05 * v)
+    assert np.allclose(smooth_depth(plane), plane, rtol=1e-12, atol=0)
+
+
+def test_free_space_check_matches_the_naive_loop():
+    frames = corner_frames(np.random.default_rng(8), sigma=2e-3, views=3)
+    rng = np.random.default_rng(9)
+    surface = np.concatenate([f.world_points()[::97] for f in frames])
+    points = np.concatenate([surface, surface + rng.normal(0, 0.02, surface.shape)])
+    fast = seen_through(points, frames, 1e-3)
+    assert np.array_equal(fast, _seen_through_naive(points, frames, 1e-3))
+    assert 0 < fast.sum() < len(points)
 
 
 def test_a_turned_and_shifted_world_gives_the_same_cloud_moved():

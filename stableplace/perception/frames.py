@@ -85,9 +85,10 @@ class DepthFrame:
                                  f"{color.dtype} {color.shape}")
 
     def world_points(self, mask: np.ndarray | None = None) -> np.ndarray:
-        """World points (M, 3) of the pixels in ``mask`` (default: every reading > 0)."""
+        """World points (M, 3) of the pixels in ``mask`` (default: every finite reading
+        > 0)."""
         if mask is None:
-            mask = self.depth > 0
+            mask = np.isfinite(self.depth) & (self.depth > 0)
         return self.camera_to_world.apply(back_project(self.depth, self.intrinsics, mask))
 
 

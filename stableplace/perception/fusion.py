@@ -145,6 +145,34 @@ def smooth_depth(depth: np.ndarray) -> np.ndarray:
     return out
 
 
+def _smooth_depth_naive(depth: np.ndarray) -> np.ndarray:
+    """Slow reference for :func:`smooth_depth`: one pixel and one pair at a time."""
+    r = SMOOTH_RADIUS
+    height, width = depth.shape
+
+    def inverse_at(v, u):
+        inside = 0 <= v < height and 0 <= u < width
+        return 1.0 / depth[v, u] if inside and depth[v, u] > 0 else None
+
+    out = np.zeros_like(depth)
+    for v in range(height):
+        for u in range(width):
+            centre = inverse_at(v, u)
+            if centre is None:
+                continue
+            values = [centre]
+            for dv in range(-r, r + 1):
+                for du in range(-r, r + 1):
+                    if (dv, du) <= (0, 0):
+                        continue                    # each pair once
+                    ahead, behind = inverse_at(v + dv, u + du), inverse_at(v - dv, u - du)
+                    if (ahead is not None and behind is not None
+                            and abs(ahead + behind - 2 * centre) <= SMOOTH_JUMP * centre):
+                        values += [ahead, behind]
+            out[v, u] = 1.0 / np.mean(values)
+    return out
+
+
 def seen_through(points: np.ndarray, frames: list[DepthFrame], voxel_size: float
                  ) -> np.ndarray:
     """(N,) bool: world points that some frame's camera sees through.
@@ -171,4 +199,29 @@ def seen_through(points: np.ndarray, frames: list[DepthFrame], voxel_size: float
         seen = np.isfinite(measured)
         margin = np.maximum(FREE_SPACE_RATIO * measured[seen], FREE_SPACE_VOXELS * voxel_size)
         through[seen] |= z[seen] < measured[seen] - margin
+    return through
+
+
+def _seen_through_naive(points: np.ndarray, frames: list[DepthFrame], voxel_size: float
+                        ) -> np.ndarray:
+    """Slow reference for :func:`seen_through`: one point and one frame at a time."""
+    through = np.zeros(len(points), dtype=bool)
+    w = FREE_SPACE_WINDOW
+    for index, point in enumerate(points):
+        for frame in frames:
+            k = frame.intrinsics
+            x, y, z = frame.camera_to_world.to_local(point)
+            if z <= 1e-9:
+                continue
+            u, v = int(np.rint(x / z * k.fx + k.cx)), int(np.rint(y / z * k.fy + k.cy))
+            if not (0 <= u < k.width and 0 <= v < k.height):
+                continue
+            # mode="nearest" of the fast version: the window is clipped to the image.
+            window = frame.depth[max(v - w, 0):v + w + 1, max(u - w, 0):u + w + 1]
+            readings = window[window > 0]
+            if len(readings) == 0:
+                continue
+            nearest = readings.min()
+            margin = max(FREE_SPACE_RATIO * nearest, FREE_SPACE_VOXELS * voxel_size)
+            through[index] |= z < nearest - margin
     return through
