@@ -218,11 +218,21 @@ def scene(tmp_path_factory):
                            capture_output=True, text=True)
     assert fused.returncode == 0, fused.stderr
     pose = Pose.from_dict(json.loads((root / "pose.json").read_text()))
-    return read_cloud(root / "scene.ply"), pose
+    return read_cloud(root / "scene.ply"), pose, root / "frames"
+
+
+def test_noisy_simulated_frames_have_holes_at_edges_and_quantised_depth(scene):
+    _, _, folder = scene
+    for frame in read_frames(folder):
+        units = frame.depth / 1e-4
+        assert np.allclose(units, np.round(units), rtol=0, atol=1e-6)
+        # The depth steps that remain between readings are noise, not edges.
+        assert depth_edges(frame.depth, 0.02).mean() < 1e-4
+        assert 0.01 < np.mean(frame.depth == 0) < 0.5
 
 
 def test_observed_scene_holds_the_table_and_both_parts(scene):
-    cloud, pose = scene
+    cloud, pose, _ = scene
     table = pose_from_xyz_rpy([0.2, -0.1, 0.75, 2, -3, 40])
     local = table.to_local(cloud.points)            # table frame: table z = 0
     part = make_part("t_nut", 0, "test")

@@ -286,8 +286,9 @@ def write_frames(folder, frames: list[DepthFrame], depth_scale: float = 0.001,
 
     ``depth_format`` ``"png"``: 16-bit PNGs in units of ``depth_scale`` metres (depths are
     rounded to it; beyond 65535 units they become 0, no reading); ``"npy"``: float32
-    metres. The images are written first and camera.json last, each atomically, so a
-    killed write never leaves a camera.json that names missing images. Intrinsics shared
+    metres. A camera.json already there is removed first, the images are written next
+    and the new camera.json last, each atomically, so a killed write never leaves a
+    camera.json that names missing images or images of another capture. Intrinsics shared
     by every frame go to the top level, the others into each frame.
     """
     if depth_format not in ("png", "npy"):
@@ -298,6 +299,7 @@ def write_frames(folder, frames: list[DepthFrame], depth_scale: float = 0.001,
         raise ValueError("no frames to write")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / CAMERA_FILE).unlink(missing_ok=True)
     shared = frames[0].intrinsics.to_dict()
     for frame in frames[1:]:
         own = frame.intrinsics.to_dict()
