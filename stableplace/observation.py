@@ -100,6 +100,14 @@ def _config(config: ObservationConfig | None, views: int, noise: bool) -> Observ
     return replace(base, views=views, noise=replace(base.noise, enabled=noise))
 
 
+#: Depth unit (m) of simulated frames: 0.1 mm, the finest a 16-bit PNG allows up to 6.5 m.
+FRAMES_DEPTH_SCALE = 1e-4
+#: Default distance (m) between the two objects' centres of mass, and the least gap (m)
+#: between their footprints' bounding circles.
+BESIDE_DISTANCE = 0.10
+BESIDE_GAP = 0.02
+
+
 def observe_frames(source: RigidObject | str | Path, folder, placement: str | int = "initial",
                    views: int = 6, noise: bool = False, seed: int = 0, scale: float = 1.0,
                    beside: RigidObject | str | Path | None = None,
@@ -145,14 +153,6 @@ def observe_frames(source: RigidObject | str | Path, folder, placement: str | in
               for frame in observe_scene(objects, _config(config, views, noise), camera_rng)]
     write_frames(folder, frames, depth_scale=FRAMES_DEPTH_SCALE)
     return frames, table_pose @ pose
-
-
-#: Depth unit (m) of simulated frames: 0.1 mm, the finest a 16-bit PNG allows up to 6.5 m.
-FRAMES_DEPTH_SCALE = 1e-4
-#: Default distance (m) between the two objects' centres of mass, and the least gap (m)
-#: between their footprints' bounding circles.
-BESIDE_DISTANCE = 0.10
-BESIDE_GAP = 0.02
 
 
 def beside_placement(first: RigidObject, first_pose: Pose, second: RigidObject,
