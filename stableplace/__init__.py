@@ -6,7 +6,8 @@ placement types, HDF5 storage) → ``models`` / ``training`` (G, R, D) → ``pre
 (point cloud → placements) → ``evaluate`` (the paper's protocol) → ``grasping`` /
 ``regrasp`` (shared grasps, flips with a Panda).
 
-``import stableplace`` is cheap: the sub-packages, :func:`observe`, :func:`segment` and
+``import stableplace`` is cheap: the sub-packages, :func:`observe`, :func:`fuse`,
+:func:`segment`, :func:`predict`, :func:`plan_regrasp` and
 :func:`load_pipeline` are imported on first use, so ``stableplace.predict.Pipeline()``
 works after a plain ``import stableplace`` without starting PyBullet or torch before it
 is needed.
@@ -24,7 +25,7 @@ SUBMODULES = ("cli", "dataset", "demo", "evaluate", "geometry", "grasping", "mod
               "render", "sim", "training", "weights")
 
 #: What ``from stableplace import *`` binds: the entry points and the user-facing sub-packages.
-__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe",
+__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe", "fuse",
            "segment", "dataset", "evaluate", "geometry", "grasping", "objects", "predict",
            "regrasp", "sim"]
 
@@ -34,6 +35,9 @@ def __getattr__(name):
     if name == "observe":
         from stableplace.observation import observe
         return observe
+    if name == "fuse":
+        from stableplace.perception.fusion import fuse
+        return fuse
     if name == "segment":
         from stableplace.perception.segment import segment
         return segment

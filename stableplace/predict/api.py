@@ -42,7 +42,7 @@ def object_cloud(points, segment: bool = False, near=None,
                                f"({hint})")
     table = find_table(cloud)
     if table is not None:
-        raise TablePlaneError(f"the cloud still holds a table plane ({table.inliers} of "
+        raise TablePlaneError(f"the cloud still holds a table plane ({int(table.inliers.sum())} of "
                               f"{len(cloud)} points); cut the object out with {hint}")
     return cloud, Pose.identity()
 
