@@ -232,6 +232,7 @@ def segment(cloud, near=None, rng: np.random.Generator | None = None) -> Segment
     # With nothing above and much below, the plane may be an object's top face (its
     # normals face up, the object lies under it): test the footprint of what lies below.
     standing = above if len(above) >= MIN_POINTS or len(below) < MIN_POINTS else below
+    standing = dense_points(points, standing, plane.spacing)
     if outside_footprint_share(plane, points, standing) < SURROUND_SHARE:
         raise SegmentationError(
             f"no support plane found: the largest plane ({held} points) does not extend "
@@ -530,7 +531,8 @@ def _as_table(plane: Plane, cloud: PointCloud, rng: np.random.Generator) -> Plan
         return None
     plane = _oriented(plane, cloud)
     heights = plane.heights(cloud.points)
-    off = np.flatnonzero(np.abs(heights) > plane.margin)
+    off = dense_points(cloud.points, np.flatnonzero(np.abs(heights) > plane.margin),
+                       plane.spacing)
     if len(off) < MIN_POINTS:
         return None
     if np.mean(heights[off] > 0) < ONE_SIDE_SHARE:
@@ -538,6 +540,23 @@ def _as_table(plane: Plane, cloud: PointCloud, rng: np.random.Generator) -> Plan
     if not _surrounds(plane, cloud.points, off):
         return None
     return plane
+
+
+def dense_points(points: np.ndarray, index: np.ndarray, spacing: float) -> np.ndarray:
+    """The entries of ``index`` (into ``points``) with at least ``CLUSTER_MIN_SAMPLES``
+    others of ``index`` within ``CLUSTER_EPS_SPACINGS`` spacings: DBSCAN's core points.
+
+    What stands on a table is dense; what a sensor scatters off the plane is not: a
+    table's far points are noisier than its near ones (depth noise grows with the square
+    of the depth), and some of them fall beyond the margin measured near the objects, all
+    over the table, above and below it. Footprints and sides are judged without them.
+    """
+    if len(index) == 0:
+        return index
+    near = points[index]
+    counts = cKDTree(near).query_ball_point(near, r=CLUSTER_EPS_SPACINGS * spacing,
+                                            return_length=True)
+    return index[counts > CLUSTER_MIN_SAMPLES]        # the count includes the point itself
 
 
 def _projected_axis(axis: np.ndarray, normal: np.ndarray) -> np.ndarray:
