@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from stableplace.regrasp.execute import TRANSIT_STEP, transit_waypoints
+from stableplace.regrasp.trajectory import TRANSIT_STEP, transit_waypoints
 from stableplace.regrasp.motion import rrt_connect, shortcut
 from stableplace.sim.robot import HOME, Scene
 

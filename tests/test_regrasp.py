@@ -16,7 +16,8 @@ from stableplace.geometry.rotations import angle_between, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
-from stableplace.regrasp.execute import TRANSIT_PART_MARGIN, Executor, transit_waypoints
+from stableplace.regrasp.execute import Executor
+from stableplace.regrasp.trajectory import TRANSIT_PART_MARGIN, transit_waypoints
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import (
     PlacementType,

@@ -72,6 +72,24 @@ def read_cloud(path, min_points: int = MIN_POINTS) -> PointCloud:
     return PointCloud(points, normals, min_points=min_points)
 
 
+def is_cloud_file(path) -> bool:
+    """Whether ``path`` names a point-cloud file: a .pcd, .npy or .xyz, or a .ply that
+    declares no faces (a .ply with faces is a mesh). A file that cannot be read as a PLY
+    header counts as a cloud, so that :func:`read_cloud` says what is wrong with it."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in CLOUD_SUFFIXES or not path.is_file():
+        return False
+    if suffix != ".ply":
+        return True
+    try:
+        with path.open("rb") as stream:
+            _, elements = _read_ply_header(stream)
+    except (_FormatError, OSError, ValueError):
+        return True
+    return not any(e["name"] == "face" and e["count"] > 0 for e in elements)
+
+
 def write_cloud(cloud: PointCloud, path, binary: bool = True) -> None:
     """Write a cloud atomically (temporary file in the same folder, then ``os.replace``).
 

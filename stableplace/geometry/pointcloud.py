@@ -361,3 +361,22 @@ def _estimate_normals_naive(points, k: int = 16, viewpoint=None) -> np.ndarray:
         _, eigenvectors = np.linalg.eigh(centred.T @ centred)
         normals[index] = eigenvectors[:, 0]
     return _orient(normals, points, viewpoint)
+
+
+def as_point_cloud(cloud) -> PointCloud:
+    """A :class:`PointCloud` of ``cloud``: a PointCloud itself; an object with ``.points``
+    (and optionally ``.normals``), or an (N, 3) array, validated into one. Anything else
+    is a one-line :class:`~stableplace.errors.StableplaceError`."""
+    if isinstance(cloud, PointCloud):
+        return cloud
+    try:
+        if hasattr(cloud, "points"):
+            normals = getattr(cloud, "normals", None)
+            return PointCloud(np.asarray(cloud.points, dtype=float),
+                              None if normals is None else np.asarray(normals, dtype=float))
+        if isinstance(cloud, (np.ndarray, list, tuple)):
+            return PointCloud(np.asarray(cloud, dtype=float))
+    except (TypeError, ValueError) as error:
+        raise StableplaceError(f"not a point cloud: {error}") from None
+    raise StableplaceError(f"expected a point cloud (a PointCloud, an (N, 3) array or an "
+                           f"object with .points), got {type(cloud).__name__}")

@@ -43,10 +43,10 @@ from stableplace.geometry.rotations import (
     gravity_direction,
     pose_matrix,
 )
-from stableplace.regrasp.motion import rrt_connect, shortcut
 from stableplace.regrasp.placements import SNAP_DEG, resting_faces, turn_onto_face
 from stableplace.regrasp.planner import Step
 from stableplace.regrasp.support import com_estimate, lean_rotation, support_of
+from stableplace.regrasp.trajectory import ik_near, transit_waypoints
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.robot import (
     ARM_EFFORT,
@@ -128,83 +128,26 @@ class StepOutcome:
                           for phase, angle, height in self.trace]}
 
 
-#: m kept between the arm and ``bodies`` along a transit, where both ends of a segment are
-#: that far from them (an end nearer sets the margin of its segment); and the sampling step
-#: of the check, radians of the largest joint motion. With no margin and 0.05 rad the check
-#: missed a 2 mm dip of the hand into a 12 cm part between two samples of a 2.4 rad segment
-#: (pybullet_data's random object 005, knocked over on the way to its pick).
-TRANSIT_PART_MARGIN = 0.01
-TRANSIT_STEP = 0.02
-#: m kept between the part in the hand and the table along a carry.
-HELD_TABLE_MARGIN = 0.01
-
-
-def transit_waypoints(planning: Scene, q_from, q_to, bodies: tuple[int, ...] = (),
-                      held: np.ndarray | None = None,
-                      rng: np.random.Generator | None = None) -> list[np.ndarray] | None:
-    """Configurations to move through from ``q_from`` to ``q_to`` (``q_to`` last).
-
-    Straight when the joint segment is clear of the table and ``bodies`` (checked in the
-    ``planning`` scene, ``TRANSIT_PART_MARGIN`` from ``bodies``); else through HOME. With
-    ``bodies`` or ``held``, the first clear one of: through HOME; HOME turned to the
-    target's base angle; the target with its shoulder raised to HOME's (the last segment
-    then only lowers the arm onto the target); None when none is. A straight segment
-    between far-apart configurations sweeps low: on a 58 mm collar test part the way from
-    HOME to an elbow-flipped lift pose knocked the part 0.5 m away.
-
-    ``held`` (the grasp, 4×4 TCP pose in the object frame, while carrying): the part
-    hanging in the hand (the planning obstacle at that grasp) must keep
-    ``HELD_TABLE_MARGIN`` from the table too. Random object ``035``, 12 cm long and held
-    near one end, was dragged over the table by a straight carry and wrenched out of the
-    hand.
-
-    With ``rng``, when every one of those is blocked: a path found by
-    :func:`~stableplace.regrasp.motion.rrt_connect` under the same checks, shortcut.
-    """
-    def clearance(q) -> float:
-        planning.set_arm(q)
-        return planning.clearance(bodies, TRANSIT_PART_MARGIN)
-
-    def clear(a, b) -> bool:
-        # An end nearer than the margin (the lift pose above a tall part, the hand just
-        # after a place) cannot be left or reached with it; 0.1 mm short of that end's
-        # distance, so that the end itself passes.
-        margin = max(0.0, min(TRANSIT_PART_MARGIN, clearance(a), clearance(b)) - 1e-4) \
-            if bodies else 0.0
-        return planning.path_collision(a, b, bodies, step=TRANSIT_STEP, table_margin=0.002,
-                                       margin=margin, held=held,
-                                       held_margin=HELD_TABLE_MARGIN) is None
-
-    q_to = np.asarray(q_to, dtype=float)
-    if clear(q_from, q_to):
-        return [q_to]
-    if not bodies and held is None:
-        return [HOME, q_to]
-    turned = HOME.copy()
-    turned[0] = q_to[0]
-    raised = q_to.copy()
-    raised[1] = HOME[1]
-    for waypoints in ([HOME], [HOME, turned], [HOME, raised], [HOME, turned, raised]):
-        if all(clear(a, b) for a, b in zip([q_from, *waypoints], [*waypoints, q_to])):
-            return [*waypoints, q_to]
-    if rng is not None:
-        path = rrt_connect(q_from, q_to, clear, planning.limits.sample, rng)
-        if path is not None:
-            return shortcut(path, clear, rng)[1:]
-    return None
-
-
 class Executor:
     """Drives the Panda of an execution scene that holds the real object ``body``.
 
     ``planning`` is a kinematic scene with the same robot (IK of the Cartesian parts);
     its joint state is changed freely.
+
+    ``object_frame`` (4×4): the body's mesh frame → the planner's object frame (the pose
+    of the mesh in the cloud's frame at observation), when they differ; the executor
+    tracks the part in the planner's frame: sim pose · inverse(``object_frame``).
     """
 
     def __init__(self, scene: Scene, body: Body, planning: Scene,
                  config: ExecutionConfig | None = None, points: np.ndarray | None = None,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None,
+                 object_frame: np.ndarray | None = None):
         self.scene, self.body, self.planning = scene, body, planning
+        self.object_frame = None if object_frame is None else np.asarray(object_frame, float)
+        #: The true centre of mass in the planner's object frame.
+        self.body_com = body.obj.com if object_frame is None else \
+            self.object_frame[:3, :3] @ body.obj.com + self.object_frame[:3, 3]
         #: The transits' random searches (:func:`transit_waypoints`).
         self.rng = rng if rng is not None else np.random.default_rng(0)
         #: Transits that found no clear way and went through HOME unchecked.
@@ -258,12 +201,21 @@ class Executor:
             self.scene.world.step(int(0.05 / timestep))
         return False
 
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rotation, position) of the part, the planner's object frame → world, as a
+        tracker sees it."""
+        rotation, position = self.scene.world.pose(self.body)
+        if self.object_frame is None:
+            return rotation, position
+        pose = pose_matrix(rotation, position) @ np.linalg.inv(self.object_frame)
+        return pose[:3, :3], pose[:3, 3]
+
     def wait(self, seconds: float) -> None:
         self.scene.world.step(max(1, int(round(seconds / self.scene.world.physics.timestep))))
 
     def object_in_hand(self) -> np.ndarray:
         """4×4 pose of the object in the TCP frame (what a slip changes)."""
-        rotation, position = self.scene.world.pose(self.body)
+        rotation, position = self.object_pose()
         tcp_rotation, tcp = self.scene.tcp_pose()
         return np.linalg.inv(pose_matrix(tcp_rotation, tcp)) @ pose_matrix(rotation, position)
 
@@ -274,15 +226,15 @@ class Executor:
         after = self.object_in_hand()
         # Measured at the centre of mass: the mesh frame's origin can lie far from the part,
         # and then a swing the re-aim compensates would move it by decimetres.
-        com = np.append(self.body.obj.com, 1.0)
+        com = np.append(self.body_com, 1.0)
         moved = np.linalg.norm((after @ com - before @ com)[:3]) > self.config.slip_distance
         return bool(moved)
 
     def _moved_since(self, rotation: np.ndarray, position: np.ndarray) -> bool:
         """The part no longer lies at (rotation, position), measured at its centre of mass
         (the mesh frame's origin can lie far from it)."""
-        now_rotation, now_position = self.scene.world.pose(self.body)
-        com = self.body.obj.com
+        now_rotation, now_position = self.object_pose()
+        com = self.body_com
         moved = np.linalg.norm(now_rotation @ com + now_position - (rotation @ com + position))
         return bool(moved > self.config.knock_distance or geodesic_distance(
             now_rotation, rotation) > np.deg2rad(self.config.knock_angle_deg))
@@ -305,8 +257,7 @@ class Executor:
 
     def _ik_near(self, rotation: np.ndarray, position: np.ndarray, q_near) -> np.ndarray | None:
         """IK of a TCP pose close to ``q_near`` (kinematic, in the planning scene)."""
-        return self.planning.solve_ik(rotation, position, np.random.default_rng(0),
-                                      seeds=(q_near,), restarts=0)
+        return ik_near(self.planning, rotation, position, q_near)
 
     def _descent_ends(self, rotation: np.ndarray, position: np.ndarray, q_near,
                       search: bool = True) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -353,7 +304,7 @@ class Executor:
         """
         bodies: tuple[int, ...] = ()
         if avoid_part and self.planning.obstacle is not None:
-            self.planning.set_obstacle_pose(*self.scene.world.pose(self.body))
+            self.planning.set_obstacle_pose(*self.object_pose())
             bodies = (self.planning.obstacle,)
         held = np.linalg.inv(self.object_in_hand()) \
             if carry and self.planning.obstacle is not None else None
@@ -377,7 +328,7 @@ class Executor:
             self.move(q)
 
     def _angle_to(self, rotation: np.ndarray) -> float:
-        current, _ = self.scene.world.pose(self.body)
+        current, _ = self.object_pose()
         return float(np.rad2deg(angle_between(gravity_direction(current),
                                               gravity_direction(rotation))))
 
@@ -391,17 +342,17 @@ class Executor:
 
         def note(phase: str) -> None:
             trace.append((phase, self._angle_to(step.place.rotation),
-                          float(self.scene.world.pose(self.body)[1][2])))
+                          float(self.object_pose()[1][2])))
 
         def outcome(ok: bool, reason: str = "", tipped: bool = False,
                     retry: bool = False) -> StepOutcome:
-            rotation, position = self.scene.world.pose(self.body)
+            rotation, position = self.object_pose()
             return StepOutcome(ok, reason, rotation, position,
                                self.scene.world.sim_time - start_time, trace, tipped, retry,
                                self.unchecked_transits - unchecked_before)
 
         # Pick.
-        resting = self.scene.world.pose(self.body)
+        resting = self.object_pose()
         self._fingers(grasp.opening, config.grip_force)
         self._transit(self.scene.arm(), pick.q_lift, avoid_part=True)
         self.move(pick.q_approach)
@@ -419,10 +370,10 @@ class Executor:
                                retry=True)
             return outcome(False, "grasp missed: the fingers closed on nothing")
         held = self.object_in_hand()
-        height_before = self.scene.world.pose(self.body)[1][2]
+        height_before = self.object_pose()[1][2]
         self.move(pick.q_lift)
         note("lifted")
-        if self.scene.world.pose(self.body)[1][2] - height_before < 0.05 \
+        if self.object_pose()[1][2] - height_before < 0.05 \
                 or self._slipped(held):
             return outcome(False, "object slipped during the lift")
         held = self.object_in_hand()
@@ -513,7 +464,7 @@ class Executor:
             q_above, q_below, depth = ends
             self.move(q_above)
             self.wait(config.settle_in_hand_time)
-            held, _ = self.scene.world.pose(self.body)
+            held, _ = self.object_pose()
             if geodesic_distance(held, target[:3, :3]) \
                     <= np.deg2rad(config.realign_tolerance_deg):
                 break

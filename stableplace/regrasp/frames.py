@@ -20,8 +20,8 @@ _OBJECT_COLOUR = (0.25, 0.45, 0.85, 1.0)
 class FrameRenderer:
     """One scene reused for every frame of an object's plan."""
 
-    def __init__(self, obj, width: int = 480, height: int = 360):
-        self.scene = Scene()
+    def __init__(self, obj, width: int = 480, height: int = 360, base=None):
+        self.scene = Scene(base=base)
         client = self.scene.client
         self.body = self.scene.world.add_object(obj, visual=True)
         client.changeVisualShape(self.body.uid, -1, rgbaColor=_OBJECT_COLOUR)

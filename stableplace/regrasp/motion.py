@@ -1,6 +1,6 @@
 """Collision-free joint-space paths for when the fixed detours of a transit are blocked.
 
-:func:`stableplace.regrasp.execute.transit_waypoints` tries a straight segment and a few
+:func:`stableplace.regrasp.trajectory.transit_waypoints` tries a straight segment and a few
 ways up and over through HOME; all of them can be blocked (a tall part beside the arm's
 base, the hand low beside it after a place). Then :func:`rrt_connect` searches the
 joint space (RRT-Connect, Kuffner and LaValle, ICRA 2000: two trees, one grown from

@@ -32,6 +32,7 @@ from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, Planning
 from stableplace.regrasp.placements import PlacementType, closest_type, roll_variants
 from stableplace.regrasp.support import Support, com_estimate, support_of
 from stableplace.regrasp.tilts import TiltConfig, TiltedPose, tilted_poses
+from stableplace.geometry.pose import Pose
 from stableplace.sim.robot import Scene
 
 INIT_GROUP = "initial"
@@ -52,17 +53,20 @@ def placement_quality(placement_type: PlacementType, support: Support,
     return float(np.clip(placement_type.score, 0.0, 1.0)) * wide
 
 
-def node_positions(xy, base_xy, side_positions) -> list[tuple[float, float]]:
+def node_positions(xy, base_xy, side_positions, base_yaw: float = 0.0
+                   ) -> list[tuple[float, float]]:
     """Table xy of the planner's nodes: ``xy`` (where the part lies) and each offset of
     ``side_positions`` from it, (radial, sideways) in metres: radial away from the robot's
-    base at ``base_xy``, sideways across that, towards the side of the base's x axis that
-    ``xy`` lies on (the +y side when on it)."""
+    base at ``base_xy``, sideways across that, towards the side of the base's x axis (at
+    ``base_yaw`` radians from the world's x axis) that ``xy`` lies on (its +y side when
+    on it)."""
     xy, base_xy = np.asarray(xy, float)[:2], np.asarray(base_xy, float)[:2]
+    x_axis = np.array([np.cos(base_yaw), np.sin(base_yaw)])
+    y_axis = np.array([-x_axis[1], x_axis[0]])
     radial = xy - base_xy
-    radial = radial / np.linalg.norm(radial) if np.linalg.norm(radial) > 1e-9 \
-        else np.array([1.0, 0.0])
+    radial = radial / np.linalg.norm(radial) if np.linalg.norm(radial) > 1e-9 else x_axis
     across = np.array([-radial[1], radial[0]])
-    if across[1] * (1.0 if xy[1] >= base_xy[1] else -1.0) < 0:
+    if (across @ y_axis) * (1.0 if (xy - base_xy) @ y_axis >= 0 else -1.0) < 0:
         across = -across
     return [tuple(map(float, xy))] + [tuple(map(float, xy + a * radial + b * across))
                                       for a, b in side_positions]
@@ -164,10 +168,13 @@ class RegraspPlanner:
         types: the placement types to plan with (predicted, or an oracle's).
         extra_downs: object-frame gravity directions that get targeted grasp approaches
             too (the initial placement's).
+        base: the robot base (``panda_link0`` → world, upright;
+            :func:`stableplace.sim.robot.base_pose`); None: the default one.
     """
 
     def __init__(self, points: np.ndarray, types: list[PlacementType], rng: np.random.Generator,
-                 config: PlannerConfig | None = None, extra_downs: np.ndarray | None = None):
+                 config: PlannerConfig | None = None, extra_downs: np.ndarray | None = None,
+                 base: Pose | None = None):
         if not types:
             raise PlanningError("no placement types to plan with")
         self.config = config or PlannerConfig()
@@ -175,7 +182,7 @@ class RegraspPlanner:
         self.rng = rng
         self.points = np.asarray(points, dtype=float)
         self.centre = self.points.mean(axis=0)
-        self.scene = Scene()
+        self.scene = Scene(base=base)
         self.scene.set_obstacle(
             convex_pieces(self.points, self.config.obstacle_tolerance)
             if self.config.obstacle_tolerance > 0 else self.points)
@@ -317,7 +324,8 @@ class RegraspPlanner:
     # -- nodes ------------------------------------------------------------------------
     def _positions(self, xy) -> list:
         return list(self.config.positions) or node_positions(
-            xy, self.scene.base_position, self.config.side_positions)
+            xy, self.scene.base_position, self.config.side_positions,
+            self.scene.base_yaw)
 
     def _variant_nodes(self, type_id: int, rotation: np.ndarray, height: float,
                        mask: np.ndarray, xy) -> list[Node]:

@@ -25,6 +25,7 @@ def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
 
 def regrasp_section(report, obj, result: dict, images: Path) -> None:
     """The plan step by step: a frame at each pick and each place, and the outcome."""
+    from stableplace.geometry.pose import Pose
     from stableplace.regrasp.frames import FrameRenderer
     from stableplace.sim.robot import HOME, MAX_OPENING
     section = report.section("Regrasp plan", "regrasp")
@@ -33,7 +34,9 @@ def regrasp_section(report, obj, result: dict, images: Path) -> None:
                       f"{'possible' if one.get('possible') else 'impossible'}"
                       f"{' — ' + one['reason'] if one.get('reason') else ''}.")
     steps = result.get("executed") or (result.get("plan") or {}).get("steps", [])
-    with FrameRenderer(obj) as frames:
+    robot = result.get("robot") or {}
+    base = Pose.from_dict(robot["base"]["table"]) if "base" in robot else None
+    with FrameRenderer(obj, base=base) as frames:
         initial = result.get("initial")
         if initial:
             section.figure(frames.render(initial["rotation"], initial["position"], HOME,

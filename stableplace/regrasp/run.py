@@ -12,10 +12,18 @@ from stableplace.errors import StableplaceError
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
                    report: Path | None = None, convex_pieces: bool = True,
-                   tilted_releases: bool = True) -> dict:
+                   tilted_releases: bool = True, base=None, mesh: Path | None = None,
+                   mesh_pose: Path | None = None) -> dict:
+    """``regrasp SOURCE``: a cloud file (:func:`~stableplace.geometry.cloud_io.
+    is_cloud_file`) is planned from as it is (:func:`~stableplace.regrasp.cloud_plan.
+    regrasp_cloud`; ``mesh`` and ``mesh_pose``, files, are the real part to execute
+    with); anything else is an object, observed in simulation first. ``base``: (x, y,
+    z, yaw in degrees) of the robot base in the table frame, or None."""
+    from stableplace.geometry.cloud_io import is_cloud_file, read_cloud
     from stableplace.io import write_json_atomic
     from stableplace.objects.spec import resolve_object
     from stableplace.observation import observe
+    from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
     from stableplace.regrasp.task import (
         RegraspConfig,
         check_placement_source,
@@ -26,13 +34,29 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     check_placement_source(placements)
     if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
         raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
-    obj = resolve_object(source, scale)
-    cloud, pose_in = observe(obj, seed=seed)
-    types = placement_types(placements, obj, cloud, pose_in, noises=noises, seed=seed)
-    data = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, goal,
-                       np.random.default_rng(seed), execute=execute, gui=gui,
-                       config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
-                                            tilted_releases=tilted_releases))
+    if is_cloud_file(source):
+        if report is not None:
+            raise StableplaceError("--report draws the part's mesh as the simulator "
+                                   "observed it: it is for mesh and catalog-part inputs")
+        pose = None if mesh_pose is None else read_pose_file(mesh_pose)
+        obj = None if mesh is None else resolve_object(mesh, scale)
+        cloud = read_cloud(source)
+        data = regrasp_cloud(cloud, goal=goal, base=base, seed=seed, noises=noises,
+                             placements=placements, mesh=obj, mesh_pose=pose,
+                             execute=execute, gui=gui, convex_pieces=convex_pieces,
+                             tilted_releases=tilted_releases)
+    else:
+        if mesh is not None or mesh_pose is not None:
+            raise StableplaceError("--mesh and --mesh-pose go with a cloud input; a mesh "
+                                   "input is observed in simulation and is the real part")
+        obj = resolve_object(source, scale)
+        cloud, pose_in = observe(obj, seed=seed)
+        types = placement_types(placements, obj, cloud, pose_in, noises=noises, seed=seed)
+        data = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, goal,
+                           np.random.default_rng(seed), execute=execute, gui=gui,
+                           config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
+                                                tilted_releases=tilted_releases),
+                           base=None if base is None else base_in_table(base))
     data["input"] = str(source)
     data["placements"] = placements
     if data.get("plan") is None:

@@ -26,12 +26,14 @@ from stableplace.regrasp.placements import (
     predicted_types,
     snap_to_faces,
 )
+from stableplace.regrasp.plan_file import phase_dict, robot_dict
 from stableplace.regrasp.planner import PIECE_TOLERANCE, PlannerConfig, RegraspPlanner
 from stableplace.regrasp.support import table_contact_points
+from stableplace.regrasp.trajectory import MAX_JOINT_STEP, PHASES, plan_phases
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.robot import Scene
 
-PLAN_FORMAT = "stableplace-regrasp-plan/1"
+PLAN_FORMAT = "stableplace-regrasp-plan/2"
 #: De-duplication angle of G's outputs for regrasping (``predict`` uses 10°): the narrow
 #: intermediate placements a flip goes through are rare outputs of G next to common ones,
 #: and with 10° the demo's T-nut was planned through a placement that tipped over.
@@ -203,7 +205,9 @@ def _pose_dict(rotation, position, planner: RegraspPlanner, goal: int) -> dict:
 def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Pose,
                 goal: str | int, rng: np.random.Generator,
                 execute: bool = False, gui: bool = False,
-                config: RegraspConfig | None = None, only_constrained: bool = False) -> dict:
+                config: RegraspConfig | None = None, only_constrained: bool = False,
+                base: Pose | None = None, table_from_input: Pose | None = None,
+                mesh_pose: Pose | None = None, trajectories: bool = True) -> dict:
     """Plan (and execute) the regrasp of an object observed at ``pose_in``.
 
     Args:
@@ -212,6 +216,15 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         types: placement types to plan with.
         only_constrained: do not execute when one pick-and-place would solve the task
             (the flip experiment redraws those).
+        base: the robot base, ``panda_link0`` → table, upright
+            (:func:`stableplace.sim.robot.base_pose`); None: the default one.
+        table_from_input: input frame → table frame, when the cloud came in another
+            frame: the plan's poses are then also given in it (docs/plan-format.md).
+        mesh_pose: ``obj``'s mesh frame → the object frame at observation, when they
+            differ (a cloud's own frame): the simulator puts the mesh there, the executor
+            tracks the part in the object frame.
+        trajectories: also compute every step's phases (:mod:`stableplace.regrasp.
+            trajectory`) into the plan; done before any execution.
 
     Returns:
         The plan JSON (see docs/regrasp.md); failures are reported in it with a reason,
@@ -224,10 +237,10 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
     types = with_observed_type(types, rotation_in, position_in,
                                config.planner.type_tolerance_deg)
     result = {"format": PLAN_FORMAT, "object": getattr(obj, "name", None),
-              "frames": {"world": "z up, table z = 0", "object": "frame of the observation "
-                         "pose", "grasp": "TCP (panda_grasptarget): z approach, y closing"},
-              "robot": {"urdf": "franka_panda/panda.urdf", "base_position": None,
-                        "tcp_link": "panda_grasptarget"},
+              "frames": {"world": "the table frame: z up, table z = 0",
+                         "object": "frame of the observation pose",
+                         "grasp": "TCP (panda_grasptarget): z approach, y closing"},
+              "robot": None,
               "goal": str(goal), "goal_type": goal_id,
               "types": [t.to_dict() for t in types],
               "observed_type": next((t.id for t in types if t.id not in predicted_ids), None),
@@ -244,12 +257,14 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         if not config.tilted_releases:
             planner_config = replace(planner_config, tilts=None)
         planner = RegraspPlanner(points, types, rng, planner_config,
-                                 extra_downs=gravity_direction(rotation_in)[None])
+                                 extra_downs=gravity_direction(rotation_in)[None], base=base)
     except PlanningError as error:          # e.g. no antipodal grasp fits the hand
         result.update(plan=None, one_step=None, success=False, reason=str(error))
         result["timings"]["grasps"] = round(time.perf_counter() - start, 3)
         return result
-    result["robot"]["base_position"] = planner.scene.base_position.tolist()
+    result["robot"] = robot_dict(planner.scene, table_from_input)
+    result["frames"]["table_from_input"] = (Pose.identity() if table_from_input is None
+                                            else table_from_input).to_dict()
     result["grasp_candidates"] = len(planner.grasps)
     # Placement quality per type (score × support width, planner.placement_quality): the
     # planner's preference among equally short plans.
@@ -268,14 +283,40 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         result["plan"] = plan.to_dict()
         result["one_step"] = plan.one_step
         result["reason"] = ""
+        if trajectories:
+            start = time.perf_counter()
+            _add_phases(result["plan"], planner, plan, rng, config, table_from_input)
+            result["timings"]["trajectories"] = round(time.perf_counter() - start, 3)
         if execute and not (only_constrained and plan.one_step["possible"]):
             start = time.perf_counter()
             _execute(obj, planner, plan, rotation_in, position_in, goal_id, result, gui,
-                     config)
+                     config, mesh_pose)
             result["timings"]["execute"] = round(time.perf_counter() - start, 3)
         return result
     finally:
         planner.close()
+
+
+def _add_phases(plan_data: dict, planner: RegraspPlanner, plan, rng: np.random.Generator,
+                config: RegraspConfig, table_from_input: Pose | None) -> None:
+    """Every step's phases into the plan dict (``phases`` per step), or, when a transit
+    or carry has no collision-free path, ``trajectory_reason``. A child of ``rng`` draws
+    the transits' searches: the planner's own draws, and so a closed loop's replans,
+    stay what they were without them."""
+    plan_data["phases_order"] = list(PHASES)
+    plan_data["max_joint_step_rad"] = MAX_JOINT_STEP
+    try:
+        phases = plan_phases(planner.scene, plan.steps, rng.spawn(1)[0], config.execution)
+    except PlanningError as error:
+        plan_data["trajectory_reason"] = str(error)
+        for step in plan_data["steps"]:
+            step["phases"] = None
+        return
+    plan_data["trajectory_reason"] = ""
+    for step, step_phases in zip(plan_data["steps"], phases):
+        step["phases"] = [phase_dict(phase, table_from_input) for phase in step_phases]
+        collisions = [p["collision"] for p in step["phases"] if p["collision"]]
+        step["collision_free"] = not collisions
 
 
 def _at_node(outcome, node, config: RegraspConfig) -> bool:
@@ -287,22 +328,27 @@ def _at_node(outcome, node, config: RegraspConfig) -> bool:
 
 
 def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, result: dict,
-             gui: bool, config: RegraspConfig) -> None:
+             gui: bool, config: RegraspConfig, mesh_pose: Pose | None = None) -> None:
     if obj is None:
         raise StableplaceError("--execute needs the object's mesh to simulate")
     executed = []
-    with Scene(gui=gui) as scene:
+    with Scene(gui=gui, base=planner.scene.base) as scene:
         body = scene.world.add_object(obj, visual=gui,
                                       collision="pieces" if config.convex_pieces else "hull")
-        scene.world.set_pose(body, rotation, position)
+        if mesh_pose is None:
+            scene.world.set_pose(body, rotation, position)
+        else:               # the mesh where its observation put it, in the object frame
+            sim = Pose(rotation, position) @ mesh_pose
+            scene.world.set_pose(body, sim.rotation, sim.translation)
         settle(scene.world, body, RestConfig(max_time=2.0))
-        executor = Executor(scene, body, planner.scene, config.execution, points=planner.points)
+        executor = Executor(scene, body, planner.scene, config.execution, points=planner.points,
+                            object_frame=None if mesh_pose is None else mesh_pose.matrix)
         reason = ""
         steps = list(plan.steps)
         tips: dict[int, int] = {}         # placement type → times the part tipped out of it
         falls: dict[int, int] = {}        # tilted release → times it fell elsewhere
         for index in range(config.max_executed_steps):
-            rotation, position = scene.world.pose(body)
+            rotation, position = executor.object_pose()
             if planner.in_type(rotation, goal):
                 break
             if not steps:
@@ -344,7 +390,7 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 # margin of the fingers (a replan would check only a random subset of the
                 # grasps at the new pose and could miss the planned one).
                 steps = []
-        rotation, position = scene.world.pose(body)
+        rotation, position = executor.object_pose()
         # A failed step ends the run wherever the part is: in the hand, say, turned into
         # the goal's orientation (that was once counted as a success).
         resting = executor.part_rests_on_table()

@@ -4,7 +4,9 @@ the table.
 Frames (all right-handed, metres):
 
 * world: z up, the table is the plane z = 0 (docs/concepts.md);
-* robot base: the Panda's ``panda_link0``, fixed at :data:`BASE_POSITION`, axes of the world;
+* robot base: the Panda's ``panda_link0``, standing upright on the table (its z axis the
+  table's normal) at a position and a yaw about z, :data:`BASE_POSITION` and yaw 0 (axes of
+  the world) unless the scene is given another (:func:`base_pose`);
 * TCP: the URDF's ``panda_grasptarget`` link, 0.105 m in front of the hand flange, between
   the finger pads. Its z axis is the approach direction (out of the hand, towards the
   fingertips) and its y axis the closing axis along which the fingers move; x = y × z.
@@ -25,7 +27,13 @@ import numpy as np
 import pybullet
 import pybullet_data
 
-from stableplace.geometry.rotations import geodesic_distance, matrix_to_quat, pose_matrix
+from stableplace.geometry.pose import Pose
+from stableplace.geometry.rotations import (
+    geodesic_distance,
+    matrix_to_quat,
+    pose_matrix,
+    rotation_about_z,
+)
 from stableplace.sim.world import PhysicsConfig, World, quiet_output
 
 PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.urdf")
@@ -34,6 +42,10 @@ PANDA_URDF = os.path.join(pybullet_data.getDataPath(), "franka_panda", "panda.ur
 #: vertical), near enough that top-down and tilted grasps are reachable.
 BASE_POSITION = (-0.5, 0.0, 0.0)
 ARM_JOINTS = tuple(range(7))
+#: The URDF's names of :data:`ARM_JOINTS` and :data:`FINGER_JOINTS` (franka_ros's too).
+ARM_JOINT_NAMES = tuple(f"panda_joint{k}" for k in range(1, 8))
+FINGER_JOINT_NAMES = ("panda_finger_joint1", "panda_finger_joint2")
+TCP_LINK_NAME = "panda_grasptarget"
 FINGER_JOINTS = (9, 10)
 HAND_LINK = 8
 TCP_LINK = 11
@@ -55,6 +67,19 @@ IK_POSITION_TOLERANCE = 5e-3  # m, forward-kinematics check of every IK answer
 IK_ANGLE_TOLERANCE = np.deg2rad(5.0)
 
 
+def base_pose(position=BASE_POSITION, yaw: float = 0.0) -> Pose:
+    """The robot base (``panda_link0`` → world): upright at ``position`` (3,), metres,
+    turned by ``yaw`` radians about the world's z axis."""
+    return Pose(rotation_about_z(float(yaw)), position)
+
+
+def base_yaw(base: Pose) -> float:
+    """Radians: the yaw about the world's z axis of a base pose's x axis (its
+    projection onto the table plane)."""
+    x_axis = base.rotation[:, 0]
+    return float(np.arctan2(x_axis[1], x_axis[0]))
+
+
 @dataclass(frozen=True)
 class Limits:
     lower: np.ndarray
@@ -68,16 +93,25 @@ class Limits:
 
 
 class Scene:
-    """A World (table z = 0) with the Panda and, optionally, one object or obstacle."""
+    """A World (table z = 0) with the Panda and, optionally, one object or obstacle.
+
+    ``base``: the pose of ``panda_link0`` in the world (:func:`base_pose`; default
+    :data:`BASE_POSITION`, yaw 0). Upright: only its yaw is used, from its x axis.
+    """
 
     def __init__(self, physics: PhysicsConfig | None = None, gui: bool = False,
-                 base_position=BASE_POSITION):
+                 base: Pose | None = None):
         self.world = World(physics, gui=gui)
         self.client = self.world.client
+        base = base_pose() if base is None else base_pose(base.translation, base_yaw(base))
+        #: ``panda_link0`` → world, upright.
+        self.base = base
         with quiet_output():
-            self.robot = self.client.loadURDF(PANDA_URDF, list(base_position),
+            self.robot = self.client.loadURDF(PANDA_URDF, list(map(float, base.translation)),
+                                              base.quaternion_xyzw.tolist(),
                                               useFixedBase=True)
-        self.base_position = np.asarray(base_position, dtype=float)
+        self.base_position = np.array(base.translation)
+        self.base_yaw = base_yaw(base)          # radians about the world's z axis
         info = [self.client.getJointInfo(self.robot, j) for j in ARM_JOINTS]
         self.limits = Limits(np.array([i[8] for i in info]), np.array([i[9] for i in info]))
         # IK needs null-space arrays over all movable joints (7 arm + 2 fingers).
