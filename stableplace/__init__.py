@@ -6,8 +6,8 @@ placement types, HDF5 storage) → ``models`` / ``training`` (G, R, D) → ``pre
 (point cloud → placements) → ``evaluate`` (the paper's protocol) → ``grasping`` /
 ``regrasp`` (shared grasps, flips with a Panda).
 
-``import stableplace`` is cheap: the sub-packages, :func:`observe` and
-:func:`load_pipeline` are imported on first use, so ``stableplace.predict.Pipeline()``
+``import stableplace`` is cheap: the sub-packages, :func:`observe`, :func:`plan_regrasp`
+and :func:`load_pipeline` are imported on first use, so ``stableplace.predict.Pipeline()``
 works after a plain ``import stableplace`` without starting PyBullet or torch before it
 is needed.
 """
@@ -24,8 +24,9 @@ SUBMODULES = ("cli", "dataset", "demo", "evaluate", "geometry", "grasping", "mod
               "training", "weights")
 
 #: What ``from stableplace import *`` binds: the entry points and the user-facing sub-packages.
-__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe", "dataset",
-           "evaluate", "geometry", "grasping", "objects", "predict", "regrasp", "sim"]
+__all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe",
+           "plan_regrasp", "dataset", "evaluate", "geometry", "grasping", "objects", "predict",
+           "regrasp", "sim"]
 
 
 def __getattr__(name):
@@ -33,6 +34,9 @@ def __getattr__(name):
     if name == "observe":
         from stableplace.observation import observe
         return observe
+    if name == "plan_regrasp":
+        from stableplace.regrasp.cloud_plan import plan_regrasp
+        return plan_regrasp
     if name == "load_pipeline":
         from stableplace.weights import load_pipeline
         return load_pipeline

@@ -487,9 +487,9 @@ TILTS_HELP = ("When no plan through placements reaches the goal type, let the pa
 
 @app.command("regrasp")
 def regrasp_command(
-        source: Path = typer.Argument(..., help="Mesh (OBJ/STL/PLY) or URDF, or a catalog "
-                                                "part category[:seed] (e.g. t_nut, a test "
-                                                "part)."),
+        source: Path = typer.Argument(..., help="Object-only cloud (.ply .pcd .npy .xyz, "
+                                                "table frame), mesh (OBJ/STL/PLY) or URDF, "
+                                                "or a catalog part category[:seed]."),
         out: Optional[Path] = typer.Option(None, "-o", "--out", help="plan.json (optional "
                                            "with --json)."),
         goal: str = typer.Option("flip", help="'flip' or a predicted placement type id."),
@@ -505,9 +505,20 @@ def regrasp_command(
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
+        base: Optional[str] = typer.Option(None, help="Robot base X,Y,Z,YAW (m, degrees) in "
+                                                      "the table frame (default "
+                                                      "-0.5,0,0,0)."),
+        mesh: Optional[Path] = typer.Option(None, help="Cloud input: the true part's mesh, "
+                                                       "to execute or plan with oracle "
+                                                       "types."),
+        mesh_pose: Optional[Path] = typer.Option(None, help="Cloud input: JSON pose of "
+                                                            "--mesh at observation, in the "
+                                                            "cloud's frame."),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
+    from stableplace.regrasp.cloud_plan import parse_base
     from stableplace.regrasp.run import regrasp_object
+    base_values = None if base is None else parse_base(base)
     if out is None and not as_json:
         raise StableplaceError("regrasp writes its plan to -o plan.json or prints it with "
                                "--json; give one of them")
@@ -517,7 +528,8 @@ def regrasp_command(
             check_output_file(path, "-o" if path is out else "--report")
     data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
                           noises=noises, seed=seed, scale=scale, out=out, report=report,
-                          convex_pieces=convex_pieces, tilted_releases=tilted_releases)
+                          convex_pieces=convex_pieces, tilted_releases=tilted_releases,
+                          base=base_values, mesh=mesh, mesh_pose=mesh_pose)
     if as_json:
         _print_json(data)
     else:

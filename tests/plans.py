@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance
 from stableplace.regrasp.graph import INITIAL
 from stableplace.regrasp.placements import PlacementType, flip_type
@@ -96,7 +97,9 @@ def check_regrasp_record(result: dict, executed: bool = True,
     if result["plan"] is None:
         assert result["success"] is False and result["reason"]
         return
-    with Scene() as scene:
+    robot = result.get("robot") or {}
+    base = Pose.from_dict(robot["base"]["table"]) if "base" in robot else None
+    with Scene(base=base) as scene:
         check_plan(scene, result, result["plan"])
         if not executed:
             return

@@ -109,13 +109,15 @@ def regrasp_cloud(cloud, goal="flip", base=None, seed: int = 0, noises: int = 10
                   placements: str = "predicted", mesh=None, mesh_pose: Pose | None = None,
                   table_from_input: Pose | None = None, execute: bool = False,
                   gui: bool = False, convex_pieces: bool = True,
-                  tilted_releases: bool = True) -> dict:
+                  tilted_releases: bool = True, config=None) -> dict:
     """Plan (and, with ``execute``, run in PyBullet) a regrasp from an object-only cloud
     in the table frame; the plan JSON (docs/plan-format.md).
 
     ``mesh`` (a :class:`RigidObject`) and ``mesh_pose`` (mesh → input frame at
     observation) stand for the real part: ``execute`` and ``placements="oracle"`` need
-    them, the planner never sees them."""
+    them, the planner never sees them. ``config``: a :class:`~stableplace.regrasp.task.
+    RegraspConfig` instead of the one ``noises``, ``convex_pieces`` and
+    ``tilted_releases`` make."""
     from stableplace.regrasp.task import (
         RegraspConfig,
         check_placement_source,
@@ -146,8 +148,9 @@ def regrasp_cloud(cloud, goal="flip", base=None, seed: int = 0, noises: int = 10
         types = placement_types("predicted", None, cloud, identity, noises=noises, seed=seed)
     return run_regrasp(mesh, np.asarray(cloud.points), types, identity, goal,
                        np.random.default_rng(seed), execute=execute, gui=gui,
-                       config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
-                                            tilted_releases=tilted_releases),
+                       config=config or RegraspConfig(noises=noises,
+                                                      convex_pieces=convex_pieces,
+                                                      tilted_releases=tilted_releases),
                        base=base, table_from_input=table_from_input, mesh_pose=in_table)
 
 

@@ -39,6 +39,19 @@ INIT_GROUP = "initial"
 #: m: how close the hull of each of the cloud's convex pieces lies to it, when the
 #: planning obstacle is made of pieces (``RegraspConfig.convex_pieces``).
 PIECE_TOLERANCE = 0.008
+#: m from the Panda's shoulder (``panda_link2``, 0.333 m above its base) that its TCP
+#: reaches at most: 0.855 m of arm, 0.107 m to the flange, 0.105 m to the TCP.
+PANDA_REACH = 1.067
+SHOULDER_HEIGHT = 0.333
+
+
+def check_reach(base: Pose, point) -> None:
+    """Raise :class:`PlanningError` when ``point`` (world, the part's centre) lies beyond
+    what the Panda's TCP can reach from its ``base`` at all."""
+    reach = float(np.linalg.norm(base.to_local(point) - [0.0, 0.0, SHOULDER_HEIGHT]))
+    if reach > PANDA_REACH:
+        raise PlanningError(f"the part lies {reach:.2f} m from the robot's shoulder, "
+                            f"beyond the Panda's reach ({PANDA_REACH} m): move the base")
 
 
 def placement_quality(placement_type: PlacementType, support: Support,
@@ -398,6 +411,7 @@ class RegraspPlanner:
         if self.in_type(rotation, goal_type):
             return Plan(goal_type, [], {"possible": True, "reason": "already in goal type"},
                         [INIT_GROUP])
+        check_reach(self.scene.base, position + rotation @ self.centre)
         initial_type, _ = self.type_of(rotation)
         initial = Node(INITIAL, initial_type, rotation, position)
         self._evaluated.pop(INITIAL, None)

@@ -27,11 +27,16 @@ from stableplace.regrasp.placements import (
     snap_to_faces,
 )
 from stableplace.regrasp.plan_file import phase_dict, robot_dict
-from stableplace.regrasp.planner import PIECE_TOLERANCE, PlannerConfig, RegraspPlanner
+from stableplace.regrasp.planner import (
+    PIECE_TOLERANCE,
+    PlannerConfig,
+    RegraspPlanner,
+    check_reach,
+)
 from stableplace.regrasp.support import table_contact_points
 from stableplace.regrasp.trajectory import MAX_JOINT_STEP, PHASES, plan_phases
 from stableplace.sim.rest import RestConfig, settle
-from stableplace.sim.robot import Scene
+from stableplace.sim.robot import Scene, base_pose
 
 PLAN_FORMAT = "stableplace-regrasp-plan/2"
 #: De-duplication angle of G's outputs for regrasping (``predict`` uses 10°): the narrow
@@ -251,6 +256,9 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
     points = np.vstack([points, bottom])
     result["table_contact_points"] = len(bottom)
     try:
+        # Seconds of grasp sampling are wasted on a part the arm cannot reach at all.
+        check_reach(base_pose() if base is None else base,
+                    position_in + rotation_in @ points.mean(axis=0))
         planner_config = config.planner
         if config.convex_pieces and planner_config.obstacle_tolerance <= 0:
             planner_config = replace(planner_config, obstacle_tolerance=PIECE_TOLERANCE)

@@ -1,0 +1,254 @@
+"""Regrasp from a cloud alone, and the exported plan a robot stack replays.
+
+One module-scoped run carries the T-nut tests: ``stableplace observe t_nut -o c.ply``
+then ``stableplace regrasp c.ply --execute --mesh t_nut --mesh-pose pose.json`` (the
+demo T-nut; tens of seconds). Its joint paths are replayed in a fresh PyBullet world
+that knows nothing of the planner. The cheaper properties (the same plan with and
+without ``--execute``, the base moved and turned, a base out of reach) use a small box.
+"""
+
+import json
+
+import numpy as np
+import pybullet
+import pybullet_data
+import pytest
+import trimesh
+from typer.testing import CliRunner
+
+import stableplace
+from stableplace import cli
+from stableplace.errors import StableplaceError
+from stableplace.geometry.cloud_io import read_cloud, write_cloud
+from stableplace.geometry.pointcloud import PointCloud, as_point_cloud
+from stableplace.geometry.pose import Pose
+from stableplace.geometry.rotations import geodesic_distance, rotation_about_z
+from stableplace.objects.catalog import make_part
+from stableplace.objects.rigid import RigidObject
+from stableplace.observation import observe
+from stableplace.grasping.candidates import GraspConfig
+from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
+from stableplace.regrasp.planner import PlannerConfig
+from stableplace.regrasp.task import RegraspConfig
+
+from plans import check_regrasp_record
+
+PHASES = ["transit", "approach", "grasp", "lift", "carry", "place", "release", "retreat"]
+
+
+def invoke(*args):
+    """A command of the CLI, run in this process (typer's test runner)."""
+    return CliRunner().invoke(cli.app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def t_nut_run(tmp_path_factory):
+    """The demo T-nut observed into a cloud file (the CLI's ``observe``), its pose at
+    observation as ``Pose.to_dict()`` JSON, and the executed plan from the cloud."""
+    root = tmp_path_factory.mktemp("plan_export")
+    cloud_file, pose_file, out = root / "c.ply", root / "pose.json", root / "plan.json"
+    assert invoke("observe", "t_nut", "-o", cloud_file).exit_code == 0
+    cloud, pose = observe("t_nut", seed=0)          # the same draw as the command's
+    np.testing.assert_allclose(read_cloud(cloud_file).points, cloud.points, atol=1e-6)
+    pose_file.write_text(json.dumps(pose.to_dict()))
+    result = invoke("regrasp", cloud_file, "--execute", "--mesh", "t_nut", "--mesh-pose",
+                    pose_file, "-o", out)
+    assert result.exit_code == 0, result.output
+    return {"data": json.loads(out.read_text()), "pose": pose, "stdout": result.output}
+
+
+def test_a_cloud_file_is_planned_from_alone_and_the_demo_t_nut_flips(t_nut_run):
+    data = t_nut_run["data"]
+    assert data["format"] == "stableplace-regrasp-plan/2"
+    assert "step plan" in t_nut_run["stdout"]
+    check_regrasp_record(data)
+    # The object frame is the cloud's: the part was observed at the identity pose.
+    first = data["plan"]["steps"][0]["pick"]
+    np.testing.assert_allclose(first["object_rotation"], np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(first["object_position"], np.zeros(3), atol=1e-9)
+    assert data["success"], data["reason"]
+    robot = data["robot"]
+    assert robot["joint_names"] == [f"panda_joint{k}" for k in range(1, 8)]
+    assert robot["finger_joint_names"] == ["panda_finger_joint1", "panda_finger_joint2"]
+    np.testing.assert_allclose(robot["base"]["table"]["matrix"],
+                               Pose(np.eye(3), (-0.5, 0, 0)).matrix, atol=1e-9)
+    assert robot["base"]["table"]["yaw_deg"] == 0.0
+
+
+def _replay_world(robot: dict):
+    client = pybullet.connect(pybullet.DIRECT)
+    pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+    base = Pose.from_dict(robot["base"]["table"])
+    panda = pybullet.loadURDF(robot["urdf"], base.translation.tolist(),
+                              base.quaternion_xyzw.tolist(), useFixedBase=True,
+                              physicsClientId=client)
+    table = pybullet.loadURDF("plane.urdf", physicsClientId=client)
+    names = {pybullet.getJointInfo(panda, j, physicsClientId=client)[1].decode(): j
+             for j in range(pybullet.getNumJoints(panda, physicsClientId=client))}
+    links = {pybullet.getJointInfo(panda, j, physicsClientId=client)[12].decode(): j
+             for j in range(pybullet.getNumJoints(panda, physicsClientId=client))}
+    return client, panda, table, names, links
+
+
+def test_the_exported_joint_paths_replay_without_the_planner(t_nut_run):
+    """In a fresh world: the Panda at the plan's base, the table, the true T-nut where
+    each phase has it (its pose at observation carried along with the planned object
+    pose); the waypoints interpolated at the stated step."""
+    data = t_nut_run["data"]
+    robot, plan = data["robot"], data["plan"]
+    step_size = plan["max_joint_step_rad"]
+    lower, upper = (np.array(robot["joint_limits"][k]) for k in ("lower", "upper"))
+    client, panda, table, names, links = _replay_world(robot)
+    try:
+        arm = [names[n] for n in robot["joint_names"]]
+        fingers = [names[n] for n in robot["finger_joint_names"]]
+        tcp_link = links[robot["tcp_link"]]
+        part = make_part("t_nut", 0, "test")
+        shape = pybullet.createCollisionShape(pybullet.GEOM_MESH,
+                                              vertices=part.mesh.vertices.tolist(),
+                                              indices=part.mesh.faces.ravel().tolist(),
+                                              physicsClientId=client)
+        # Concave: its convex pieces would do as well; the whole mesh as one static shape.
+        body = pybullet.createMultiBody(0.0, shape, physicsClientId=client)
+        at_observation = t_nut_run["pose"].matrix          # mesh → cloud frame
+        previous = np.array([0.0, -0.4, 0.0, -2.3, 0.0, 1.9, 0.785])     # HOME
+        for step in plan["steps"]:
+            grasp = np.array(step["grasp"]["pose"])
+            assert [p["name"] for p in step["phases"]] == PHASES == plan["phases_order"]
+            for phase in step["phases"]:
+                waypoints = np.array(phase["waypoints"])
+                assert waypoints.shape[1] == 7
+                np.testing.assert_allclose(waypoints[0], previous, atol=1e-6)
+                assert np.all(np.abs(np.diff(waypoints, axis=0)) <= step_size + 2e-6)
+                # Replay by linear interpolation at the stated step, twice as fine.
+                dense = [waypoints[0]] + [a + (b - a) * t for a, b in zip(waypoints,
+                                                                            waypoints[1:])
+                                          for t in (0.5, 1.0)]
+                opening = phase["gripper"]["opening_after_m"]
+                for joint in fingers:
+                    pybullet.resetJointState(panda, joint, opening / 2, physicsClientId=client)
+                end_object = np.array(phase["object_end"]["table"]["matrix"])
+                for q in dense:
+                    assert np.all(q >= lower - 1e-9) and np.all(q <= upper + 1e-9)
+                    for joint, value in zip(arm, q):
+                        pybullet.resetJointState(panda, joint, value, physicsClientId=client)
+                    state = pybullet.getLinkState(panda, tcp_link,
+                                                  computeForwardKinematics=True,
+                                                  physicsClientId=client)
+                    tcp = Pose.from_quaternion(state[5], state[4]).matrix
+                    obj = tcp @ np.linalg.inv(grasp) if phase["object_attached"] \
+                        else end_object
+                    mesh = Pose.from_matrix(obj @ at_observation)
+                    pybullet.resetBasePositionAndOrientation(
+                        body, mesh.translation.tolist(), mesh.quaternion_xyzw.tolist(),
+                        physicsClientId=client)
+                    for point in pybullet.getClosestPoints(panda, table, 0.0,
+                                                           physicsClientId=client):
+                        assert point[3] <= 0, (phase["name"], point[3])   # link0 stands on it
+                    if phase["name"] not in ("grasp", "release") and not \
+                            phase["object_attached"]:
+                        hits = pybullet.getClosestPoints(panda, body, -0.001,
+                                                         physicsClientId=client)
+                        assert not hits, (phase["name"], [h[3] for h in hits])
+                stated = Pose.from_dict(phase["tcp_end"]["table"])
+                reached = Pose.from_matrix(tcp)
+                assert np.linalg.norm(reached.translation - stated.translation) <= 1e-3
+                assert geodesic_distance(reached.rotation, stated.rotation) <= np.deg2rad(1)
+                np.testing.assert_allclose(stated.matrix,
+                                           phase["tcp_end"]["table"]["matrix"], atol=1e-8)
+                assert phase["collision"] is None, (phase["name"], phase["collision"])
+                previous = waypoints[-1]
+    finally:
+        pybullet.disconnect(client)
+
+
+# -- a small box: fast plans -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    root = tmp_path_factory.mktemp("box")
+    obj = RigidObject("box", "test-solid", trimesh.creation.box((0.04, 0.03, 0.02)))
+    cloud, pose = observe(obj, seed=0)
+    mesh_file, cloud_file, pose_file = root / "box.stl", root / "box.ply", root / "pose.json"
+    obj.mesh.export(mesh_file)
+    write_cloud(cloud, cloud_file)
+    pose_file.write_text(json.dumps({"matrix": pose.matrix.tolist()}))   # a bare matrix
+    return {"obj": obj, "cloud": cloud, "pose": pose, "files": (mesh_file, cloud_file,
+                                                                 pose_file)}
+
+
+def test_the_plan_is_the_same_with_and_without_execute(box):
+    """What ``regrasp CLOUD -o`` and ``regrasp CLOUD --execute -o`` call, on the same
+    seed: the plan is made before the execution and does not depend on it."""
+    planned, executed = (regrasp_cloud(box["cloud"], placements="oracle", mesh=box["obj"],
+                                       mesh_pose=read_pose_file(box["files"][2]),
+                                       execute=execute, config=FAST)
+                         for execute in (False, True))
+    assert planned["plan"] is not None, planned["reason"]
+    assert planned["plan"] == executed["plan"] and "executed" in executed
+    check_regrasp_record(executed, config=FAST)
+
+
+#: Fewer grasp candidates and nodes than the default: seconds, not a minute, on the box.
+FAST = RegraspConfig(planner=PlannerConfig(grasp=GraspConfig(pairs=30, approaches=6),
+                                           grasps_per_node=40, yaws=4))
+
+
+def _box_plan(box, base, shift: Pose):
+    """The box's regrasp with the whole scene (cloud, robot base, true mesh) moved by
+    ``shift``: the part stands where it stood relative to the base."""
+    cloud = PointCloud(shift.apply(box["cloud"].points))
+    return regrasp_cloud(cloud, goal="flip", base=base, placements="oracle",
+                         mesh=box["obj"], mesh_pose=shift @ box["pose"], config=FAST)
+
+
+def test_a_base_turned_and_moved_with_the_part_still_plans(box):
+    shift = Pose(rotation_about_z(np.deg2rad(70.0)), (0.3, -0.2, 0.0))
+    default = base_in_table()
+    moved = shift @ default
+    yaw = np.rad2deg(np.arctan2(moved.rotation[1, 0], moved.rotation[0, 0]))
+    data = _box_plan(box, (*moved.translation, yaw), shift)
+    assert data["plan"] is not None, data["reason"]
+    assert data["robot"]["base"]["table"]["yaw_deg"] == pytest.approx(70.0)
+    np.testing.assert_allclose(data["robot"]["base"]["table"]["translation"],
+                               moved.translation, atol=1e-9)
+    assert data["grasp_candidates"] > 0
+    check_regrasp_record(data, executed=False)
+    for step in data["plan"]["steps"]:
+        assert step["collision_free"] and len(step["phases"]) == 8
+
+
+def test_a_base_out_of_reach_is_a_no_plan_reason(box):
+    data = _box_plan(box, (3.0, 0.0, 0.0, 0.0), Pose.identity())
+    assert data["plan"] is None and "beyond the Panda's reach" in data["reason"]
+
+
+def test_plan_regrasp_is_the_python_entry_point():
+    assert "plan_regrasp" in stableplace.__all__
+    assert stableplace.plan_regrasp.__module__ == "stableplace.regrasp.cloud_plan"
+
+
+def test_as_point_cloud_takes_arrays_clouds_and_objects_with_points():
+    points = np.random.default_rng(0).uniform(-0.02, 0.02, (100, 3))
+    cloud = PointCloud(points)
+    assert as_point_cloud(cloud) is cloud
+    np.testing.assert_array_equal(as_point_cloud(points).points, points)
+
+    class Scan:
+        def __init__(self):
+            self.points, self.normals = points, np.tile([0.0, 0.0, 1.0], (100, 1))
+    assert as_point_cloud(Scan()).normals.shape == (100, 3)
+    with pytest.raises(StableplaceError, match="point cloud"):
+        as_point_cloud("cloud.ply")
+
+
+def test_pose_files_take_pose_dicts_and_bare_matrices_and_refuse_the_rest(tmp_path):
+    pose = Pose.from_rotvec([0.1, 0.2, 0.3], [0.01, 0.02, 0.03])
+    full, bare, sheared = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"
+    full.write_text(json.dumps(pose.to_dict()))
+    bare.write_text(json.dumps({"matrix": pose.matrix.tolist()}))
+    matrix = pose.matrix
+    matrix[0, 1] += 0.1
+    sheared.write_text(json.dumps({"matrix": matrix.tolist()}))
+    assert read_pose_file(full) == pose and read_pose_file(bare) == pose
+    with pytest.raises(StableplaceError, match="not rigid"):
+        read_pose_file(sheared)
