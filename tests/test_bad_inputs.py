@@ -62,7 +62,10 @@ def inputs(tmp_path_factory) -> dict[str, Path]:
     found = {"cloud": write_ply(root / "box.ply", points),
              "huge160": write_ply(root / "huge160.ply", points * 1e160),
              "huge300": write_ply(root / "huge300.ply", points * 1e300),
-             "mesh": root / "box.obj", "file": root / "notes.txt", "empty": root / "empty"}
+             "mesh": root / "box.obj", "file": root / "notes.txt", "empty": root / "empty",
+             "pose": root / "pose.json", "sheared": root / "sheared.json"}
+    found["pose"].write_text('{"matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}')
+    found["sheared"].write_text('{"matrix": [[1,0.2,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}')
     box.export(found["mesh"])
     found["file"].write_text("not a folder\n")
     found["empty"].mkdir()
@@ -105,6 +108,25 @@ BAD = [
     ("regrasp -o a folder", ["regrasp", "{mesh}", "--noises", "8", "-o", "{out}"],
      "is a folder"),
     ("regrasp without -o or --json", ["regrasp", "{mesh}", "--noises", "8"], "--json"),
+    ("regrasp --execute a cloud without --mesh", ["regrasp", "{cloud}", "--execute", "-o",
+                                                  "{out}/plan.json"], "--mesh-pose"),
+    ("regrasp --mesh-pose unreadable", ["regrasp", "{cloud}", "--execute", "--mesh", "{mesh}",
+                                        "--mesh-pose", "{file}", "-o", "{out}/plan.json"],
+     "not a pose file"),
+    ("regrasp --mesh-pose missing", ["regrasp", "{cloud}", "--execute", "--mesh", "{mesh}",
+                                     "--mesh-pose", "{out}/none.json", "-o",
+                                     "{out}/plan.json"], "cannot read"),
+    ("regrasp --mesh-pose not rigid", ["regrasp", "{cloud}", "--execute", "--mesh", "{mesh}",
+                                       "--mesh-pose", "{sheared}", "-o", "{out}/plan.json"],
+     "not rigid"),
+    ("regrasp oracle from a cloud without --mesh", ["regrasp", "{cloud}", "--placements",
+                                                    "oracle", "-o", "{out}/plan.json"],
+     "--placements oracle"),
+    ("regrasp --mesh with a mesh input", ["regrasp", "{mesh}", "--mesh", "{mesh}",
+                                          "--mesh-pose", "{pose}", "-o", "{out}/plan.json"],
+     "go with a cloud"),
+    ("regrasp --base malformed", ["regrasp", "{cloud}", "--base", "1,2", "-o",
+                                  "{out}/plan.json"], "X,Y,Z,YAW"),
     ("build -o unwritable", ["dataset", "build", "--meshes", "{mesh}", "-o", "/proc/ds"],
      "cannot write"),
     ("build -o under a file", ["dataset", "build", "--meshes", "{mesh}", "-o", "{file}/ds"],

@@ -27,7 +27,13 @@ from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
 from stableplace.grasping.candidates import GraspConfig
-from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
+from stableplace.regrasp.cloud_plan import (
+    RegraspPlan,
+    base_in_table,
+    read_pose_file,
+    regrasp_cloud,
+)
+from stableplace.regrasp.planner import node_positions
 from stableplace.regrasp.planner import PlannerConfig
 from stableplace.regrasp.task import RegraspConfig
 
@@ -186,6 +192,15 @@ def test_the_plan_is_the_same_with_and_without_execute(box):
     assert planned["plan"] is not None, planned["reason"]
     assert planned["plan"] == executed["plan"] and "executed" in executed
     check_regrasp_record(executed, config=FAST)
+    # What plan_regrasp returns: the same plan as arrays.
+    plan = RegraspPlan.from_dict(json.loads(json.dumps(planned)))
+    assert plan.ok and plan.joint_names == tuple(planned["robot"]["joint_names"])
+    assert len(plan.steps) == len(planned["plan"]["steps"])
+    for step, data in zip(plan.steps, planned["plan"]["steps"]):
+        assert list(step.phases) == PHASES and step.grasp.shape == (4, 4)
+        assert all(q.ndim == 2 and q.shape[1] == 7 for q in step.phases.values())
+        np.testing.assert_array_equal(step.phases["carry"], data["phases"][4]["waypoints"])
+    assert json.loads(plan.to_json()) == json.loads(json.dumps(planned))
 
 
 #: Fewer grasp candidates and nodes than the default: seconds, not a minute, on the box.
@@ -220,6 +235,18 @@ def test_a_base_turned_and_moved_with_the_part_still_plans(box):
 def test_a_base_out_of_reach_is_a_no_plan_reason(box):
     data = _box_plan(box, (3.0, 0.0, 0.0, 0.0), Pose.identity())
     assert data["plan"] is None and "beyond the Panda's reach" in data["reason"]
+
+
+def test_node_positions_turn_with_the_base():
+    """Turning the part, the base and the base's yaw together turns the nodes with them
+    (the reference: the unturned layout, turned)."""
+    side = ((-0.15, 0.0), (0.10, 0.15))
+    for xy in ((0.0, 0.0), (0.05, -0.1), (0.02, 0.2)):
+        plain = np.array(node_positions(xy, (-0.5, 0.0), side))
+        for yaw in (0.4, 2.0, -2.5):
+            turn = rotation_about_z(yaw)[:2, :2]
+            turned = node_positions(turn @ xy, turn @ [-0.5, 0.0], side, base_yaw=yaw)
+            np.testing.assert_allclose(turned, plain @ turn.T, atol=1e-12)
 
 
 def test_plan_regrasp_is_the_python_entry_point():

@@ -34,7 +34,7 @@ def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements
     assert result.returncode == 0, result.stderr
     assert "2-step plan" in result.stdout and "one step impossible" in result.stdout
     data = json.loads(out.read_text())
-    assert data["format"] == "stableplace-regrasp-plan/1"
+    assert data["format"] == "stableplace-regrasp-plan/2"
     assert data["placements"] == "oracle"
     assert data["one_step"]["possible"] is False
     plan = data["plan"]

@@ -73,7 +73,8 @@ def run_object(obj, rng: np.random.Generator, config: ExperimentConfig) -> list[
                               time=round(time.perf_counter() - start, 2))
                 break
             result = run_regrasp(obj, points, types, pose, "flip", rng,
-                                 execute=True, config=config.regrasp, only_constrained=True)
+                                 execute=True, config=config.regrasp, only_constrained=True,
+                                 trajectories=False)
             if result.get("one_step") and result["one_step"]["possible"]:
                 record["unconstrained_draws"] += 1
                 continue
