@@ -279,3 +279,21 @@ def test_pose_files_take_pose_dicts_and_bare_matrices_and_refuse_the_rest(tmp_pa
     assert read_pose_file(full) == pose and read_pose_file(bare) == pose
     with pytest.raises(StableplaceError, match="not rigid"):
         read_pose_file(sheared)
+
+
+def test_a_base_given_in_the_input_frame_maps_onto_the_table_upright():
+    """A camera-like input frame (x forward, z down from 1 m up, turned 30° about the
+    table's normal): the base's position maps through table_from_input, its yaw is its
+    x axis on the table, and the plan's input-frame poses map back."""
+    from stableplace.regrasp.plan_file import frame_poses
+    flip = Pose(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, 0.0))
+    table_from_input = Pose(rotation_about_z(np.deg2rad(30.0)), (0.1, 0.0, 1.0)) @ flip
+    base = base_in_table((-0.5, 0.2, 1.0, 10.0), table_from_input)
+    np.testing.assert_allclose(base.translation, table_from_input.apply([-0.5, 0.2, 1.0]))
+    np.testing.assert_allclose(base.rotation[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+    x_in_table = table_from_input.rotation @ [np.cos(np.deg2rad(10)), np.sin(np.deg2rad(10)), 0]
+    np.testing.assert_allclose(base.rotation[:, 0], x_in_table / np.linalg.norm(x_in_table),
+                               atol=1e-12)
+    poses = frame_poses(base, table_from_input)
+    back = table_from_input @ Pose.from_dict(poses["input"])
+    assert back == Pose.from_dict(poses["table"]) == base
