@@ -63,6 +63,7 @@ def t_nut_run(tmp_path_factory):
     return {"data": json.loads(out.read_text()), "pose": pose, "stdout": result.output}
 
 
+@pytest.mark.slow
 def test_a_cloud_file_is_planned_from_alone_and_the_demo_t_nut_flips(t_nut_run):
     data = t_nut_run["data"]
     assert data["format"] == "stableplace-regrasp-plan/2"
@@ -96,6 +97,7 @@ def _replay_world(robot: dict):
     return client, panda, table, names, links
 
 
+@pytest.mark.slow
 def test_the_exported_joint_paths_replay_without_the_planner(t_nut_run):
     """In a fresh world: the Panda at the plan's base, the table, the true T-nut where
     each phase has it (its pose at observation carried along with the planned object
@@ -182,6 +184,7 @@ def box(tmp_path_factory):
                                                                  pose_file)}
 
 
+@pytest.mark.slow
 def test_the_plan_is_the_same_with_and_without_execute(box):
     """What ``regrasp CLOUD -o`` and ``regrasp CLOUD --execute -o`` call, on the same
     seed: the plan is made before the execution and does not depend on it."""
@@ -216,6 +219,7 @@ def _box_plan(box, base, shift: Pose):
                          mesh=box["obj"], mesh_pose=shift @ box["pose"], config=FAST)
 
 
+@pytest.mark.slow
 def test_a_base_turned_and_moved_with_the_part_still_plans(box):
     shift = Pose(rotation_about_z(np.deg2rad(70.0)), (0.3, -0.2, 0.0))
     default = base_in_table()
@@ -235,6 +239,7 @@ def test_a_base_turned_and_moved_with_the_part_still_plans(box):
 def test_a_base_out_of_reach_is_a_no_plan_reason(box):
     data = _box_plan(box, (3.0, 0.0, 0.0, 0.0), Pose.identity())
     assert data["plan"] is None and "beyond the Panda's reach" in data["reason"]
+    assert data["robot"]["base"]["table"]["translation"] == [3.0, 0.0, 0.0]
 
 
 def test_node_positions_turn_with_the_base():

@@ -244,7 +244,9 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
     result = {"format": PLAN_FORMAT, "object": getattr(obj, "name", None),
               "frames": {"world": "the table frame: z up, table z = 0",
                          "object": "frame of the observation pose",
-                         "grasp": "TCP (panda_grasptarget): z approach, y closing"},
+                         "grasp": "TCP (panda_grasptarget): z approach, y closing",
+                         "table_from_input": (Pose.identity() if table_from_input is None
+                                              else table_from_input).to_dict()},
               "robot": None,
               "goal": str(goal), "goal_type": goal_id,
               "types": [t.to_dict() for t in types],
@@ -267,12 +269,12 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         planner = RegraspPlanner(points, types, rng, planner_config,
                                  extra_downs=gravity_direction(rotation_in)[None], base=base)
     except PlanningError as error:          # e.g. no antipodal grasp fits the hand
+        with Scene(base=base) as scene:     # the robot as it would have planned
+            result["robot"] = robot_dict(scene, table_from_input)
         result.update(plan=None, one_step=None, success=False, reason=str(error))
         result["timings"]["grasps"] = round(time.perf_counter() - start, 3)
         return result
     result["robot"] = robot_dict(planner.scene, table_from_input)
-    result["frames"]["table_from_input"] = (Pose.identity() if table_from_input is None
-                                            else table_from_input).to_dict()
     result["grasp_candidates"] = len(planner.grasps)
     # Placement quality per type (score × support width, planner.placement_quality): the
     # planner's preference among equally short plans.
