@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 import stableplace
 from stableplace import cli
 from stableplace.errors import StableplaceError
-from stableplace.geometry.cloud_io import read_cloud, write_cloud
+from stableplace.geometry.cloud_io import read_cloud
 from stableplace.geometry.pointcloud import PointCloud, as_point_cloud
 from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance, rotation_about_z
@@ -173,37 +173,12 @@ def test_the_exported_joint_paths_replay_without_the_planner(t_nut_run):
 # -- a small box: fast plans -----------------------------------------------------------
 @pytest.fixture(scope="module")
 def box(tmp_path_factory):
-    root = tmp_path_factory.mktemp("box")
+    """A 4 × 3 × 2 cm box observed, and its pose at observation as a bare matrix file."""
     obj = RigidObject("box", "test-solid", trimesh.creation.box((0.04, 0.03, 0.02)))
     cloud, pose = observe(obj, seed=0)
-    mesh_file, cloud_file, pose_file = root / "box.stl", root / "box.ply", root / "pose.json"
-    obj.mesh.export(mesh_file)
-    write_cloud(cloud, cloud_file)
-    pose_file.write_text(json.dumps({"matrix": pose.matrix.tolist()}))   # a bare matrix
-    return {"obj": obj, "cloud": cloud, "pose": pose, "files": (mesh_file, cloud_file,
-                                                                 pose_file)}
-
-
-@pytest.mark.slow
-def test_the_plan_is_the_same_with_and_without_execute(box):
-    """What ``regrasp CLOUD -o`` and ``regrasp CLOUD --execute -o`` call, on the same
-    seed: the plan is made before the execution and does not depend on it."""
-    planned, executed = (regrasp_cloud(box["cloud"], placements="oracle", mesh=box["obj"],
-                                       mesh_pose=read_pose_file(box["files"][2]),
-                                       execute=execute, config=FAST)
-                         for execute in (False, True))
-    assert planned["plan"] is not None, planned["reason"]
-    assert planned["plan"] == executed["plan"] and "executed" in executed
-    check_regrasp_record(executed, config=FAST)
-    # What plan_regrasp returns: the same plan as arrays.
-    plan = RegraspPlan.from_dict(json.loads(json.dumps(planned)))
-    assert plan.ok and plan.joint_names == tuple(planned["robot"]["joint_names"])
-    assert len(plan.steps) == len(planned["plan"]["steps"])
-    for step, data in zip(plan.steps, planned["plan"]["steps"]):
-        assert list(step.phases) == PHASES and step.grasp.shape == (4, 4)
-        assert all(q.ndim == 2 and q.shape[1] == 7 for q in step.phases.values())
-        np.testing.assert_array_equal(step.phases["carry"], data["phases"][4]["waypoints"])
-    assert json.loads(plan.to_json()) == json.loads(json.dumps(planned))
+    pose_file = tmp_path_factory.mktemp("box") / "pose.json"
+    pose_file.write_text(json.dumps({"matrix": pose.matrix.tolist()}))
+    return {"obj": obj, "cloud": cloud, "pose_file": pose_file}
 
 
 #: Fewer grasp candidates and nodes than the default: seconds, not a minute, on the box.
@@ -211,29 +186,44 @@ FAST = RegraspConfig(planner=PlannerConfig(grasp=GraspConfig(pairs=30, approache
                                            grasps_per_node=40, yaws=4))
 
 
-def _box_plan(box, base, shift: Pose):
+def _box_plan(box, base, shift: Pose, execute: bool = False):
     """The box's regrasp with the whole scene (cloud, robot base, true mesh) moved by
     ``shift``: the part stands where it stood relative to the base."""
     cloud = PointCloud(shift.apply(box["cloud"].points))
     return regrasp_cloud(cloud, goal="flip", base=base, placements="oracle",
-                         mesh=box["obj"], mesh_pose=shift @ box["pose"], config=FAST)
+                         mesh=box["obj"], mesh_pose=shift @ read_pose_file(box["pose_file"]),
+                         execute=execute, config=FAST)
 
 
 @pytest.mark.slow
-def test_a_base_turned_and_moved_with_the_part_still_plans(box):
+def test_a_turned_base_plans_and_the_plan_is_the_same_with_and_without_execute(box):
+    """The base turned by 70° and moved, the part with it: a plan, within reach, with
+    its phases; and what ``regrasp CLOUD -o`` and ``regrasp CLOUD --execute -o`` call,
+    on the same seed, make the same plan (it is made before the execution)."""
     shift = Pose(rotation_about_z(np.deg2rad(70.0)), (0.3, -0.2, 0.0))
-    default = base_in_table()
-    moved = shift @ default
-    yaw = np.rad2deg(np.arctan2(moved.rotation[1, 0], moved.rotation[0, 0]))
-    data = _box_plan(box, (*moved.translation, yaw), shift)
-    assert data["plan"] is not None, data["reason"]
-    assert data["robot"]["base"]["table"]["yaw_deg"] == pytest.approx(70.0)
-    np.testing.assert_allclose(data["robot"]["base"]["table"]["translation"],
+    moved = shift @ base_in_table()
+    base = (*moved.translation, 70.0)
+    planned, executed = (_box_plan(box, base, shift, execute) for execute in (False, True))
+    assert planned["plan"] is not None, planned["reason"]
+    assert planned["robot"]["base"]["table"]["yaw_deg"] == pytest.approx(70.0)
+    np.testing.assert_allclose(planned["robot"]["base"]["table"]["translation"],
                                moved.translation, atol=1e-9)
-    assert data["grasp_candidates"] > 0
-    check_regrasp_record(data, executed=False)
-    for step in data["plan"]["steps"]:
+    assert planned["grasp_candidates"] > 0
+    for step in planned["plan"]["steps"]:
         assert step["collision_free"] and len(step["phases"]) == 8
+    check_regrasp_record(planned, executed=False)
+    assert planned["plan"] == executed["plan"] and "executed" in executed
+    check_regrasp_record(executed, config=FAST)
+    # What plan_regrasp returns: the same plan as arrays.
+    plan = RegraspPlan.from_dict(json.loads(json.dumps(planned)))
+    assert plan.ok and plan.joint_names == tuple(planned["robot"]["joint_names"])
+    np.testing.assert_allclose(plan.base, moved.matrix, atol=1e-9)
+    assert len(plan.steps) == len(planned["plan"]["steps"])
+    for step, data in zip(plan.steps, planned["plan"]["steps"]):
+        assert list(step.phases) == PHASES and step.grasp.shape == (4, 4)
+        assert all(q.ndim == 2 and q.shape[1] == 7 for q in step.phases.values())
+        np.testing.assert_array_equal(step.phases["carry"], data["phases"][4]["waypoints"])
+    assert json.loads(plan.to_json()) == json.loads(json.dumps(planned))
 
 
 def test_a_base_out_of_reach_is_a_no_plan_reason(box):
