@@ -173,17 +173,21 @@ def test_the_exported_joint_paths_replay_without_the_planner(t_nut_run):
 # -- a small box: fast plans -----------------------------------------------------------
 @pytest.fixture(scope="module")
 def box(tmp_path_factory):
-    """A 4 × 3 × 2 cm box observed, and its pose at observation as a bare matrix file."""
+    """A 4 × 3 × 2 cm box observed (1500 of its points: the grasps' contact patches cost
+    seconds per thousand), and its pose at observation as a bare matrix file."""
     obj = RigidObject("box", "test-solid", trimesh.creation.box((0.04, 0.03, 0.02)))
     cloud, pose = observe(obj, seed=0)
+    keep = np.random.default_rng(0).choice(len(cloud.points), 1500, replace=False)
+    cloud = PointCloud(cloud.points[keep])
     pose_file = tmp_path_factory.mktemp("box") / "pose.json"
     pose_file.write_text(json.dumps({"matrix": pose.matrix.tolist()}))
     return {"obj": obj, "cloud": cloud, "pose_file": pose_file}
 
 
 #: Fewer grasp candidates and nodes than the default: seconds, not a minute, on the box.
-FAST = RegraspConfig(planner=PlannerConfig(grasp=GraspConfig(pairs=30, approaches=6),
-                                           grasps_per_node=40, yaws=4))
+FAST = RegraspConfig(planner=PlannerConfig(
+    grasp=GraspConfig(pairs=20, approaches=4, cloud_points=800), grasps_per_node=20, yaws=3,
+    type_paths=2))
 
 
 def _box_plan(box, base, shift: Pose, execute: bool = False):
