@@ -13,12 +13,15 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
                    report: Path | None = None, convex_pieces: bool = True,
                    tilted_releases: bool = True, base=None, mesh: Path | None = None,
-                   mesh_pose: Path | None = None) -> dict:
+                   mesh_pose: Path | None = None, table_from_input=None) -> dict:
     """``regrasp SOURCE``: a cloud file (:func:`~stableplace.geometry.cloud_io.
     is_cloud_file`) is planned from as it is (:func:`~stableplace.regrasp.cloud_plan.
     regrasp_cloud`; ``mesh`` and ``mesh_pose``, files, are the real part to execute
     with); anything else is an object, observed in simulation first. ``base``: (x, y,
-    z, yaw in degrees) of the robot base in the table frame, or None."""
+    z, yaw in degrees) of the robot base in the input frame, or None;
+    ``table_from_input`` (a :class:`Pose`, cloud input only): input → table frame, when
+    the cloud file was brought into the table frame from another one (its poses are
+    then written in both)."""
     from stableplace.geometry.cloud_io import is_cloud_file, read_cloud
     from stableplace.io import write_json_atomic
     from stableplace.objects.spec import resolve_object
@@ -43,8 +46,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
         cloud = read_cloud(source)
         data = regrasp_cloud(cloud, goal=goal, base=base, seed=seed, noises=noises,
                              placements=placements, mesh=obj, mesh_pose=pose,
-                             execute=execute, gui=gui, convex_pieces=convex_pieces,
-                             tilted_releases=tilted_releases)
+                             table_from_input=table_from_input, execute=execute, gui=gui,
+                             convex_pieces=convex_pieces, tilted_releases=tilted_releases)
     else:
         if mesh is not None or mesh_pose is not None:
             raise StableplaceError("--mesh and --mesh-pose go with a cloud input; a mesh "
