@@ -26,8 +26,8 @@ SUBMODULES = ("cli", "dataset", "demo", "evaluate", "geometry", "grasping", "mod
 
 #: What ``from stableplace import *`` binds: the entry points and the user-facing sub-packages.
 __all__ = ["RigidObject", "StableplaceError", "__version__", "load_pipeline", "observe", "fuse",
-           "segment", "dataset", "evaluate", "geometry", "grasping", "objects", "predict",
-           "regrasp", "sim"]
+           "segment", "plan_regrasp", "dataset", "evaluate", "geometry", "grasping", "objects",
+           "predict", "regrasp", "sim"]
 
 
 def __getattr__(name):
@@ -41,6 +41,9 @@ def __getattr__(name):
     if name == "segment":
         from stableplace.perception.segment import segment
         return segment
+    if name == "plan_regrasp":
+        from stableplace.regrasp.cloud_plan import plan_regrasp
+        return plan_regrasp
     if name == "load_pipeline":
         from stableplace.weights import load_pipeline
         return load_pipeline

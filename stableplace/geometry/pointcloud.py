@@ -414,3 +414,4 @@ def _estimate_normals_naive(points, k: int = 16, viewpoint=None) -> np.ndarray:
         _, eigenvectors = np.linalg.eigh(centred.T @ centred)
         normals[index] = eigenvectors[:, 0]
     return _orient(normals, points, viewpoint)
+
