@@ -279,8 +279,9 @@ def observe_command(
     if pose_out is not None:
         check_output_file(pose_out, "--pose-out")
     world = None if table_pose is None else pose_from_xyz_rpy(
-        _numbers(table_pose, 6, "--table-pose"))
-    offset = None if beside_offset is None else _numbers(beside_offset, 2, "--beside-offset")
+        _numbers(table_pose, "X,Y,Z,ROLL,PITCH,YAW", "--table-pose"))
+    offset = None if beside_offset is None else _numbers(beside_offset, "X,Y",
+                                                         "--beside-offset")
     noise = depth_noise or old_noise
     if out is not None:
         cloud, pose = observe(source, placement, views=views, noise=noise, seed=seed,
@@ -299,15 +300,18 @@ def observe_command(
         write_json_atomic(pose_out, pose.to_dict())
 
 
-def _numbers(text: str, count: int, option: str) -> list[float]:
-    """``count`` comma-separated numbers, e.g. ``--beside-offset 0.1,0``."""
+def _numbers(text: str, names: str, option: str) -> list[float]:
+    """``text`` as the comma-separated numbers that ``names`` spells (``"X,Y,Z"``), or a
+    one-line error naming ``option``: the one parser of the options that take a point, an
+    offset or a pose."""
+    count = len(names.split(","))
     try:
         values = [float(part) for part in text.split(",")]
     except ValueError:
         values = []
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise StableplaceError(f"{option} needs {count} comma-separated numbers, got "
-                               f"{text!r}")
+        raise StableplaceError(f"{option} must be {names}: {count} comma-separated numbers, "
+                               f"got {text!r}")
     return values
 
 
@@ -356,7 +360,7 @@ def segment_command(
     check_output_file(out)
     if table_out is not None:
         check_output_file(table_out, "--table-out")
-    point = None if near is None else _parse_point(near, "--near")
+    point = None if near is None else _numbers(near, "X,Y,Z", "--near")
     cloud = read_cloud(scene)
     result = segment(cloud, near=point)
     data = {"input": str(scene), "output": str(out), **result.to_dict()}
@@ -373,19 +377,6 @@ def segment_command(
     typer.echo("table_from_input:")
     for row in result.table_from_input.matrix:
         typer.echo("  " + " ".join(f"{v:+.6f}" for v in row))
-
-
-def _parse_point(text: str, option: str):
-    """``X,Y,Z`` as a (3,) array."""
-    import numpy as np
-    try:
-        point = np.array([float(v) for v in split_list(text)])
-    except ValueError:
-        point = np.empty(0)
-    if point.shape != (3,) or not np.isfinite(point).all():
-        raise StableplaceError(f"{option} must be X,Y,Z (three numbers in metres), got "
-                               f"{text!r}")
-    return point
 
 
 # -- predict ------------------------------------------------------------------------------
@@ -417,7 +408,7 @@ def predict_command(
     from stableplace.predict.poses import placement_result
     from stableplace.weights import load_pipeline
     _check_positive(noises=noises)
-    near_point = None if near is None else _floats(near, 3, "--near")
+    near_point = None if near is None else _numbers(near, "X,Y,Z", "--near")
     for path in (out, report):
         if path is not None:
             check_output_file(path, "-o" if path is out else "--report")
@@ -457,18 +448,6 @@ def predict_command(
         _print_types_table(data["types"])
     typer.echo(f"{len(prediction.placements)} placements in {len(data['types'])} types"
                + (f" -> {out}" if out else ""))
-
-
-def _floats(text: str, count: int, option: str):
-    """``"x,y,z"`` as ``count`` floats, or a one-line error naming ``option``."""
-    import numpy as np
-    try:
-        values = np.array([float(v) for v in text.split(",")])
-    except ValueError:
-        values = np.zeros(0)
-    if len(values) != count or not np.all(np.isfinite(values)):
-        raise StableplaceError(f"{option} takes {count} comma-separated numbers, got {text!r}")
-    return values
 
 
 def _print_types_table(types: list[dict]) -> None:
@@ -651,9 +630,13 @@ def regrasp_command(
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
         convex_pieces: bool = typer.Option(True, "--convex-pieces/--hull", help=PIECES_HELP),
         tilted_releases: bool = typer.Option(True, help=TILTS_HELP),
+        segment: bool = typer.Option(False, help="The cloud is a scene: cut the object "
+                                                 "from its table first."),
+        near: Optional[str] = typer.Option(None, help="With --segment: X,Y,Z near the "
+                                                      "object to pick (input frame)."),
         base: Optional[str] = typer.Option(None, help="Robot base X,Y,Z,YAW (m, degrees) in "
-                                                      "the table frame (default "
-                                                      "-0.5,0,0,0)."),
+                                                      "the input frame (default -0.5,0,0,0 "
+                                                      "in the table frame)."),
         mesh: Optional[Path] = typer.Option(None, help="Cloud input: the true part's mesh, "
                                                        "to execute or plan with oracle "
                                                        "types."),
@@ -662,9 +645,9 @@ def regrasp_command(
                                                             "cloud's frame."),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
-    from stableplace.regrasp.cloud_plan import parse_base
     from stableplace.regrasp.run import regrasp_object
-    base_values = None if base is None else parse_base(base)
+    base_values = None if base is None else _numbers(base, "X,Y,Z,YAW", "--base")
+    near_point = None if near is None else _numbers(near, "X,Y,Z", "--near")
     if out is None and not as_json:
         raise StableplaceError("regrasp writes its plan to -o plan.json or prints it with "
                                "--json; give one of them")
@@ -675,7 +658,8 @@ def regrasp_command(
     data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
                           noises=noises, seed=seed, scale=scale, out=out, report=report,
                           convex_pieces=convex_pieces, tilted_releases=tilted_releases,
-                          base=base_values, mesh=mesh, mesh_pose=mesh_pose)
+                          base=base_values, mesh=mesh, mesh_pose=mesh_pose,
+                          segment=segment, near=near_point)
     if as_json:
         _print_json(data)
     else:

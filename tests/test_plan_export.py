@@ -1,8 +1,8 @@
 """Regrasp from a cloud alone, and the exported plan a robot stack replays.
 
-One module-scoped run carries the T-nut tests: ``stableplace observe t_nut -o c.ply``
-then ``stableplace regrasp c.ply --execute --mesh t_nut --mesh-pose pose.json`` (the
-demo T-nut; tens of seconds). Its joint paths are replayed in a fresh PyBullet world
+One module-scoped run carries the T-nut tests, the real-robot path through files: camera
+frames of a scene (``observe --frames``), ``fuse``, then ``regrasp scene.ply --segment
+--execute --mesh t_nut --mesh-pose pose.json`` (the demo T-nut; tens of seconds). Its joint paths are replayed in a fresh PyBullet world
 that knows nothing of the planner. The cheaper properties (the same plan with and
 without ``--execute``, the base moved and turned, a base out of reach) use a small box.
 """
@@ -19,7 +19,6 @@ from typer.testing import CliRunner
 import stableplace
 from stableplace import cli
 from stableplace.errors import StableplaceError
-from stableplace.geometry.cloud_io import read_cloud
 from stableplace.geometry.pointcloud import PointCloud, as_point_cloud
 from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance, rotation_about_z
@@ -49,22 +48,30 @@ def invoke(*args):
 
 @pytest.fixture(scope="module")
 def t_nut_run(tmp_path_factory):
-    """The demo T-nut observed into a cloud file (the CLI's ``observe``), its pose at
-    observation as ``Pose.to_dict()`` JSON, and the executed plan from the cloud."""
+    """The demo T-nut beside a pin on a table 0.75 m high in a turned world, seen by the
+    simulated cameras as a camera folder (``observe --frames``, with sensor noise), fused
+    (``fuse``) and regrasped from the scene cloud alone (``regrasp --segment``), then
+    executed against the true mesh at the pose ``observe --pose-out`` wrote."""
     root = tmp_path_factory.mktemp("plan_export")
-    cloud_file, pose_file, out = root / "c.ply", root / "pose.json", root / "plan.json"
-    assert invoke("observe", "t_nut", "-o", cloud_file).exit_code == 0
-    cloud, pose = observe("t_nut", seed=0)          # the same draw as the command's
-    np.testing.assert_allclose(read_cloud(cloud_file).points, cloud.points, atol=1e-6)
-    pose_file.write_text(json.dumps(pose.to_dict()))
-    result = invoke("regrasp", cloud_file, "--execute", "--mesh", "t_nut", "--mesh-pose",
-                    pose_file, "-o", out)
+    frames, scene, pose_file, out = (root / "frames", root / "scene.ply", root / "pose.json",
+                                     root / "plan.json")
+    assert invoke("observe", "t_nut", "--frames", frames, "--depth-noise", "--beside",
+                  "cylindrical_pin", "--table-pose", "0.3,-0.2,0.75,4,-3,35",
+                  "--pose-out", pose_file).exit_code == 0
+    assert invoke("fuse", frames, "-o", scene).exit_code == 0
+    result = invoke("regrasp", scene, "--segment", "--execute", "--mesh", "t_nut",
+                    "--mesh-pose", pose_file, "-o", out)
     assert result.exit_code == 0, result.output
-    return {"data": json.loads(out.read_text()), "pose": pose, "stdout": result.output}
+    data = json.loads(out.read_text())
+    table_from_input = Pose.from_dict(data["frames"]["table_from_input"])
+    # The mesh at observation in the planner's (table) frame.
+    pose = table_from_input @ read_pose_file(pose_file)
+    return {"data": data, "pose": pose, "stdout": result.output,
+            "table_from_input": table_from_input}
 
 
 @pytest.mark.slow
-def test_a_cloud_file_is_planned_from_alone_and_the_demo_t_nut_flips(t_nut_run):
+def test_a_segmented_scene_is_planned_from_alone_and_the_demo_t_nut_flips(t_nut_run):
     data = t_nut_run["data"]
     assert data["format"] == "stableplace-regrasp-plan/2"
     assert "step plan" in t_nut_run["stdout"]
@@ -80,6 +87,10 @@ def test_a_cloud_file_is_planned_from_alone_and_the_demo_t_nut_flips(t_nut_run):
     np.testing.assert_allclose(robot["base"]["table"]["matrix"],
                                Pose(np.eye(3), (-0.5, 0, 0)).matrix, atol=1e-9)
     assert robot["base"]["table"]["yaw_deg"] == 0.0
+    # The same base in the robot's (input) frame, through the segmentation's table frame.
+    np.testing.assert_allclose(
+        (t_nut_run["table_from_input"].inverse() @ Pose(np.eye(3), (-0.5, 0, 0))).matrix,
+        robot["base"]["input"]["matrix"], atol=1e-6)
 
 
 def _replay_world(robot: dict):
@@ -152,7 +163,7 @@ def test_the_exported_joint_paths_replay_without_the_planner(t_nut_run):
                         physicsClientId=client)
                     for point in pybullet.getClosestPoints(panda, table, 0.0,
                                                            physicsClientId=client):
-                        assert point[3] <= 0, (phase["name"], point[3])   # link0 stands on it
+                        assert point[3] <= 0, (phase["name"], point[3], point[8], point[5])   # link0 stands on it
                     if phase["name"] not in ("grasp", "release") and not \
                             phase["object_attached"]:
                         hits = pybullet.getClosestPoints(panda, body, -0.001,

@@ -61,17 +61,6 @@ def read_pose_file(path) -> Pose:
     return pose
 
 
-def parse_base(text: str) -> tuple[float, float, float, float]:
-    """``"X,Y,Z,YAW"`` (metres, degrees) → a tuple; one-line error otherwise."""
-    try:
-        values = tuple(float(v) for v in str(text).split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 4 or not np.all(np.isfinite(values)):
-        raise StableplaceError(f"--base must be X,Y,Z,YAW (metres, degrees), got {text!r}")
-    return values
-
-
 def base_in_table(base=None, table_from_input: Pose | None = None) -> Pose:
     """The robot base (``panda_link0`` → table), upright on the table.
 
@@ -223,13 +212,21 @@ def _as_plan(data: dict) -> RegraspPlan:
 
 
 def plan_regrasp(points, goal="flip", base=None, seed: int = 0, noises: int = 1024,
-                 table_from_input=None, convex_pieces: bool = True,
-                 tilted_releases: bool = True, config=None) -> RegraspPlan:
-    """Plan a regrasp with the Panda from an object-only cloud; nothing is simulated.
+                 segment: bool = False, near=None, table_from_input=None,
+                 convex_pieces: bool = True, tilted_releases: bool = True,
+                 config=None) -> RegraspPlan:
+    """Plan a regrasp with the Panda from a cloud; nothing is simulated.
 
     Args:
-        points: the part's cloud in the table frame (z up, table z = 0): an (N, 3)
-            array, a :class:`PointCloud` or anything with ``.points``.
+        points: the part's cloud in the table frame (z up, table z = 0), or with
+            ``segment`` a scene (table and objects) in any frame: an (N, 3) array, a
+            :class:`PointCloud` or anything with ``.points``. An object cloud that still
+            holds a table plane is refused
+            (:class:`~stableplace.predict.api.TablePlaneError`).
+        segment: cut the object out of the scene first
+            (:func:`stableplace.perception.segment.segment`); its ``table_from_input``
+            replaces the argument's.
+        near: with ``segment``, a point (3,) near the object to pick, input frame.
         goal: ``"flip"`` (the type farthest from the one it rests in) or a predicted
             type id.
         base: the robot base in the input frame: None (x = −0.5 m, yaw 0), (x, y, z,
@@ -244,8 +241,12 @@ def plan_regrasp(points, goal="flip", base=None, seed: int = 0, noises: int = 10
     Returns:
         A :class:`RegraspPlan`; no plan is not an error, its ``reason`` says why.
     """
+    from stableplace.predict.api import object_cloud
     if table_from_input is not None and not isinstance(table_from_input, Pose):
         table_from_input = Pose.from_matrix(table_from_input)
+    points, found = object_cloud(points, segment, near)
+    if segment:
+        table_from_input = found
     data = regrasp_cloud(points, goal=goal, base=base, seed=seed, noises=noises,
                          table_from_input=table_from_input, convex_pieces=convex_pieces,
                          tilted_releases=tilted_releases, config=config)

@@ -13,19 +13,21 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    noises=1024, seed=0, scale=1.0, out: Path | None = None,
                    report: Path | None = None, convex_pieces: bool = True,
                    tilted_releases: bool = True, base=None, mesh: Path | None = None,
-                   mesh_pose: Path | None = None, table_from_input=None) -> dict:
+                   mesh_pose: Path | None = None, segment: bool = False, near=None) -> dict:
     """``regrasp SOURCE``: a cloud file (:func:`~stableplace.geometry.cloud_io.
     is_cloud_file`) is planned from as it is (:func:`~stableplace.regrasp.cloud_plan.
     regrasp_cloud`; ``mesh`` and ``mesh_pose``, files, are the real part to execute
     with); anything else is an object, observed in simulation first. ``base``: (x, y,
-    z, yaw in degrees) of the robot base in the input frame, or None;
-    ``table_from_input`` (a :class:`Pose`, cloud input only): input → table frame, when
-    the cloud file was brought into the table frame from another one (its poses are
-    then written in both)."""
+    z, yaw in degrees) of the robot base in the input frame, or None. With ``segment``
+    the cloud is a scene, cut down to its object first (``near``: a point (3,) near it,
+    input frame; :func:`stableplace.predict.api.object_cloud`), and the plan's poses are
+    written in the input frame too; without it, a cloud that still holds a table plane
+    is refused."""
     from stableplace.geometry.cloud_io import is_cloud_file, read_cloud
     from stableplace.io import write_json_atomic
     from stableplace.objects.spec import resolve_object
     from stableplace.observation import observe
+    from stableplace.predict.api import object_cloud
     from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
     from stableplace.regrasp.task import (
         RegraspConfig,
@@ -43,12 +45,16 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                                    "observed it: it is for mesh and catalog-part inputs")
         pose = None if mesh_pose is None else read_pose_file(mesh_pose)
         obj = None if mesh is None else resolve_object(mesh, scale)
-        cloud = read_cloud(source)
+        cloud, table_from_input = object_cloud(read_cloud(source), segment, near,
+                                               hint="--segment")
         data = regrasp_cloud(cloud, goal=goal, base=base, seed=seed, noises=noises,
                              placements=placements, mesh=obj, mesh_pose=pose,
-                             table_from_input=table_from_input, execute=execute, gui=gui,
+                             table_from_input=table_from_input if segment else None,
+                             execute=execute, gui=gui,
                              convex_pieces=convex_pieces, tilted_releases=tilted_releases)
     else:
+        if segment or near is not None:
+            raise StableplaceError("--segment and --near take a scene cloud, not a mesh")
         if mesh is not None or mesh_pose is not None:
             raise StableplaceError("--mesh and --mesh-pose go with a cloud input; a mesh "
                                    "input is observed in simulation and is the real part")

@@ -233,6 +233,20 @@ def _transit(planning: Scene, q_from, q_to, bodies, held, rng, clear_rise: float
     return None if way is None else [*cartesian_path(planning, q_from, risen), *way]
 
 
+def _release_opening(planning: Scene, q, widest: float, narrowest: float,
+                     tries: int = 5) -> float:
+    """The widest opening from ``widest`` down to ``narrowest`` at which the hand at ``q``
+    stays clear of the table: a leaned hand's closing axis points partly down, so opening
+    it wide for a tilted release can press a finger into the table (the simulator lets the
+    finger stop there; a real hand would push)."""
+    for opening in np.linspace(widest, narrowest, tries):
+        planning.set_fingers(float(opening))
+        planning.set_arm(q)
+        if planning.collision() is None:
+            return float(opening)
+    return float(narrowest)
+
+
 def step_phases(planning: Scene, step, q_start, rng: np.random.Generator, execution,
                 index: int = 0) -> list[Phase]:
     """The eight phases (:data:`PHASES`) of one planned step (:class:`~stableplace.
@@ -301,7 +315,8 @@ def step_phases(planning: Scene, step, q_start, rng: np.random.Generator, execut
         held_margin=HELD_TABLE_MARGIN, checked=held)
     add("place", cartesian_path(planning, place.q_lift, place.q_grasp), place_pose,
         (grasp.width, grasp.width), held_margin=-HELD_CONTACT_TOLERANCE, checked=held)
-    add("release", [place.q_grasp], place_pose, (grasp.width, release))
+    release = _release_opening(planning, place.q_grasp, release, grasp.opening)
+    add("release", [place.q_grasp], place_pose, (grasp.width, release), checked="the table")
     back = cartesian_offset(planning, place.q_grasp,
                             -execution.retreat_distance * phases[-1].tcp[:3, 2])
     retreat = cartesian_path(planning, place.q_grasp, back) if back is not None \
