@@ -1,13 +1,18 @@
-"""Regrasp from a cloud alone, and the exported plan a robot stack replays.
+"""The real-robot path through files, and the exported plan a robot stack replays.
 
 One module-scoped run carries the T-nut tests, the real-robot path through files: camera
 frames of a scene (``observe --frames``), ``fuse``, then ``regrasp scene.ply --segment
---execute --mesh t_nut --mesh-pose pose.json`` (the demo T-nut; tens of seconds). Its joint paths are replayed in a fresh PyBullet world
-that knows nothing of the planner. The cheaper properties (the same plan with and
+--execute --mesh t_nut --mesh-pose pose.json`` (the demo T-nut; tens of seconds). Its
+joint paths are replayed in a fresh PyBullet world that knows nothing of the planner;
+``predict --segment`` of the same scene gives the placement types of the clean
+observation, and they hold in simulation, while ``predict`` without ``--segment``
+refuses the scene. The cheaper properties (the same plan with and
 without ``--execute``, the base moved and turned, a base out of reach) use a small box.
 """
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pybullet
@@ -67,7 +72,7 @@ def t_nut_run(tmp_path_factory):
     # The mesh at observation in the planner's (table) frame.
     pose = table_from_input @ read_pose_file(pose_file)
     return {"data": data, "pose": pose, "stdout": result.output,
-            "table_from_input": table_from_input}
+            "table_from_input": table_from_input, "root": root}
 
 
 @pytest.mark.slow
@@ -307,3 +312,81 @@ def test_a_base_given_in_the_input_frame_maps_onto_the_table_upright():
     poses = frame_poses(base, table_from_input)
     back = table_from_input @ Pose.from_dict(poses["input"])
     assert back == Pose.from_dict(poses["table"]) == base
+
+
+# -- the same scene's placements ---------------------------------------------------------
+PART, SEED = "t_nut", 0
+
+
+def _run(*args, check=True):
+    result = subprocess.run([sys.executable, "-m", "stableplace", *map(str, args)],
+                            capture_output=True, text=True)
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+@pytest.fixture(scope="module")
+def scene(t_nut_run):
+    """The T-nut run's scene folder, with ``predict --segment`` of its scene cloud."""
+    root = t_nut_run["root"]
+    _run("predict", root / "scene.ply", "--segment", "-o", root / "placements.json",
+         "--seed", SEED)
+    return root
+
+
+def _type_downs(types, object_from_frame: np.ndarray) -> list[np.ndarray]:
+    """Per type, its gravity directions (every symmetric copy) in the object's frame."""
+    return [np.array(t["downs"]) @ object_from_frame.T for t in types]
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The smallest angle between any direction of ``a`` (K, 3) and any of ``b`` (L, 3)."""
+    return float(np.degrees(np.arccos(np.clip((a @ b.T).max(), -1.0, 1.0))))
+
+
+@pytest.mark.slow
+def test_a_fused_and_segmented_scene_gives_the_clean_clouds_types_and_they_hold(scene):
+    import stableplace
+    from stableplace.objects.spec import resolve_object
+    from stableplace.predict import PredictConfig
+    from stableplace.sim.stability import check_placements
+    data = json.loads((scene / "placements.json").read_text())
+    pose_world = Pose.from_dict(json.loads((scene / "pose.json").read_text()))
+    table_from_input = Pose.from_dict(data["table_from_input"])
+    # Segmentation found the table: in its frame, the part stands upright as observed.
+    in_table = table_from_input @ pose_world
+    clean_cloud, pose_clean = stableplace.observe(PART, seed=SEED)
+    assert np.degrees(np.arccos(np.clip(
+        (in_table.rotation.T @ [0, 0, -1]) @ (pose_clean.rotation.T @ [0, 0, -1]), -1, 1))) < 2
+    clean = stableplace.predict(clean_cloud, config=PredictConfig(seed=SEED))
+    # The same placement types, compared in the part's own frame (10°, both ways).
+    scene_downs = _type_downs(data["types"], pose_world.rotation.T)
+    clean_downs = _type_downs(clean.types, pose_clean.rotation.T)
+    for downs in scene_downs:
+        assert min(_angle_deg(downs, other) for other in clean_downs) <= 10.0
+    for downs in clean_downs:
+        assert min(_angle_deg(downs, other) for other in scene_downs) <= 10.0
+    # Every kept placement of the part as the scene showed it, re-simulated (10° / 2 cm).
+    part = resolve_object(PART)
+    placed = [Pose.from_dict(p["object_in_table"]) @ pose_world for p in data["placements"]]
+    stable = [r.stable for r in check_placements(part, placed)]
+    clean_stable = [r.stable for r in check_placements(
+        part, [p.object_pose(pose_clean) for p in clean.prediction.placements])]
+    assert np.mean(stable) >= min(0.9, np.mean(clean_stable)), (stable, clean_stable)
+    # transform moves the input cloud onto the same table: its lowest point on the plane.
+    from stableplace.geometry.cloud_io import read_cloud
+    from stableplace.perception.segment import segment
+    cut = segment(read_cloud(scene / "scene.ply"))
+    object_input = table_from_input.to_local(cut.object_cloud.points)
+    for entry in data["placements"][:3]:
+        moved = Pose.from_matrix(entry["transform"]).apply(object_input)
+        assert abs(table_from_input.apply(moved)[:, 2].min()) < 2e-3
+
+
+def test_the_scene_without_segment_is_one_error_line_and_no_file(scene):
+    out = scene / "refused.json"
+    result = _run("predict", scene / "scene.ply", "-o", out, check=False)
+    assert result.returncode == 2 and not out.exists()
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "--segment" in lines[0]
