@@ -109,13 +109,13 @@ def regrasp_cloud(cloud, goal="flip", base=None, seed: int = 0, noises: int = 10
     ``tilted_releases`` make."""
     from stableplace.regrasp.task import (
         RegraspConfig,
+        check_goal,
         check_placement_source,
         placement_types,
         run_regrasp,
     )
     check_placement_source(placements)
-    if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
-        raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
+    check_goal(goal)
     if (mesh is None) != (mesh_pose is None):
         raise StableplaceError("--mesh and --mesh-pose go together (the true part and its "
                                "pose at observation)")

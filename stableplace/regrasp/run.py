@@ -31,14 +31,14 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
     from stableplace.regrasp.task import (
         RegraspConfig,
+        check_goal,
         check_placement_source,
         placement_types,
         run_regrasp,
     )
     # Argument errors first, before seconds of observing and predicting.
     check_placement_source(placements)
-    if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
-        raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
+    check_goal(goal)
     if is_cloud_file(source):
         if report is not None:
             raise StableplaceError("--report draws the part's mesh as the simulator "

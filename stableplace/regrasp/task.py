@@ -186,13 +186,18 @@ def with_observed_type(types: list[PlacementType], rotation: np.ndarray, positio
     return [*types, observed]
 
 
+def check_goal(goal: str | int) -> str | int:
+    """``goal`` if it is ``"flip"`` or a type id, else a one-line error: checked before
+    the seconds of observing and predicting that come before :func:`resolve_goal`."""
+    if str(goal) != "flip" and not str(goal).lstrip("-").isdigit():
+        raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}")
+    return goal
+
+
 def resolve_goal(goal: str | int, types: list[PlacementType], rotation) -> int:
-    if str(goal) == "flip":
+    if str(check_goal(goal)) == "flip":
         return flip_type(types, rotation).id
-    try:
-        goal_id = int(goal)
-    except ValueError:
-        raise StableplaceError(f"goal must be 'flip' or a type id, got {goal!r}") from None
+    goal_id = int(goal)
     if goal_id not in {t.id for t in types}:
         raise StableplaceError(f"no placement type {goal_id}; types: "
                                f"{', '.join(str(t.id) for t in types)}")
