@@ -15,10 +15,10 @@ import stableplace
 from stableplace.geometry.cloud_io import read_cloud, write_cloud
 from stableplace.geometry.pointcloud import PointCloud, PointCloudError, as_point_cloud
 from stableplace.geometry.pose import Pose
-from stableplace.perception.segment import (SegmentationError, _count_inliers_naive,
-                                            count_inliers, find_table, fit_plane,
-                                            plane_hypotheses, point_spacing, segment,
-                                            table_frame)
+from stableplace.perception.plane_fit import (_count_inliers_naive, count_inliers, fit_plane,
+                                              plane_hypotheses, point_spacing)
+from stableplace.perception.segment import SegmentationError, segment, table_frame
+from stableplace.perception.table import find_table
 
 #: Parts with large flat faces, the hardest case for find_table's false positives.
 FLAT_FACED = ("t_nut", "square_nut", "hex_nut", "angle_bracket", "key", "spur_gear",

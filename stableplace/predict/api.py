@@ -32,7 +32,8 @@ def object_cloud(points, segment: bool = False, near=None,
     object-only cloud in a table frame; one that holds a table plane raises
     :class:`TablePlaneError`, whose message names ``hint`` (the CLI's ``--segment``).
     """
-    from stableplace.perception.segment import find_table, segment as segment_scene
+    from stableplace.perception.segment import segment as segment_scene
+    from stableplace.perception.table import find_table
     cloud = as_point_cloud(points)
     if segment:
         result = segment_scene(cloud, near=None if near is None else np.asarray(near, float))
