@@ -93,6 +93,19 @@ def test_validate_points_rejects_bad_clouds_in_one_line(points, expected):
     assert message.startswith("scan.ply:") and expected in message
 
 
+def test_a_wide_table_with_a_small_part_on_it_is_not_a_plane():
+    """A scene is mostly table: half a million points on a metre of table and a few
+    hundred on a 4 mm pin are flat on average (their smallest singular value is tiny),
+    but not a plane; a plane with noise of a micrometre is one."""
+    rng = np.random.default_rng(0)
+    table = np.c_[rng.uniform(-0.8, 0.8, (200_000, 2)), rng.normal(0, 2e-4, 200_000)]
+    pin = np.c_[rng.uniform(-0.02, 0.02, (300, 1)), rng.uniform(-0.002, 0.002, (300, 1)),
+                rng.uniform(0.0, 0.004, (300, 1))]
+    assert len(PointCloud(np.vstack([table, pin]))) == 200_300
+    with pytest.raises(PointCloudError, match="on a plane"):
+        validate_points(np.c_[table[:, :2], rng.normal(0, 1e-7, len(table))])
+
+
 @pytest.mark.parametrize(
     ("normals", "expected"),
     [

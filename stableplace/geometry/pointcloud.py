@@ -190,12 +190,16 @@ def _check_spread(points: np.ndarray, label: str) -> None:
         raise PointCloudError(f"{label}: all {len(points)} points coincide")
     if singular[1] / singular[0] < DEGENERATE_RATIO:
         raise PointCloudError(f"{label}: all points lie on a line (degenerate cloud)")
-    if singular[2] / singular[0] < DEGENERATE_RATIO:
-        raise PointCloudError(f"{label}: all points lie on a plane (degenerate cloud)")
     # Extents along the principal axes, not the world axes, so that rotating a valid cloud
     # (PointCloud.transformed) can never make it invalid.
     projected = centred @ axes
-    largest = float((projected.max(axis=0) - projected.min(axis=0)).max())
+    extents = projected.max(axis=0) - projected.min(axis=0)      # ascending variance
+    largest = float(extents.max())
+    # Planar by thickness, not by the smallest singular value: that one is a root mean
+    # square, and a scene of a wide table with a 4 mm pin on it is 500 k table points and
+    # a few hundred pin points, flat on average but not a plane.
+    if extents[0] < DEGENERATE_RATIO * largest:
+        raise PointCloudError(f"{label}: all points lie on a plane (degenerate cloud)")
     if largest > MAX_EXTENT_M:
         raise PointCloudError(
             f"{label}: largest extent is {largest:.4g} m, more than {MAX_EXTENT_M:g} m; "
