@@ -1,6 +1,7 @@
 """The real-robot path on unseen parts: camera frames of a scene → fuse → segment → predict.
 
     .venv/bin/python benchmarks/bench_camera_path.py [--parts t_nut,key,...] [--seed 0]
+        [--voxel-size 0.001]
 
 For each part (default: part 0 of every test category), the simulator writes the six
 default camera frames, with the depth-noise model, of the part beside a cylindrical pin on
@@ -42,7 +43,7 @@ def matched(ours: list[np.ndarray], theirs: list[np.ndarray]) -> int:
     return sum(any((a @ b.T).max() >= limit for b in theirs) for a in ours)
 
 
-def run_part(spec: str, rng: np.random.Generator, seed: int) -> dict:
+def run_part(spec: str, rng: np.random.Generator, seed: int, voxel_size: float) -> dict:
     part = resolve_object(spec)
     table_pose = pose_from_xyz_rpy([*rng.uniform(-0.3, 0.3, 2), 0.75,
                                     *rng.uniform(-5, 5, 2), rng.uniform(-180, 180)])
@@ -53,7 +54,7 @@ def run_part(spec: str, rng: np.random.Generator, seed: int) -> dict:
                                        beside="cylindrical_pin", table_pose=table_pose)
         times["frames"] = time.perf_counter() - start
         start = time.perf_counter()
-        scene = stableplace.fuse(Path(folder))
+        scene = stableplace.fuse(Path(folder), voxel_size=voxel_size)
         times["fuse"] = time.perf_counter() - start
     start = time.perf_counter()
     result = stableplace.predict(scene, segment=True)
@@ -80,6 +81,7 @@ def main() -> None:
     parser.add_argument("--parts", default=None,
                         help="comma list of parts (default: part 0 of each test category)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--voxel-size", type=float, default=1e-3, help="fusion's voxel (m)")
     args = parser.parse_args()
     parts = args.parts.split(",") if args.parts else [
         f"{category.name}:0" for category in categories("test")]
@@ -88,7 +90,7 @@ def main() -> None:
           f" {'points':>6}  seconds (frames, fuse, segment+predict)")
     rows = []
     for spec in parts:
-        row = run_part(spec, rng, args.seed)
+        row = run_part(spec, rng, args.seed, args.voxel_size)
         rows.append(row)
         t = row["times"]
         print(f"{row['part']:<32} {row['scene_types']:>8}/{row['clean_types']:<8} "

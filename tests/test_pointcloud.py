@@ -335,3 +335,17 @@ def test_estimate_normals_towards_viewpoint_on_a_plane():
     np.testing.assert_allclose(np.abs(unoriented[:, 2]), 1.0, atol=1e-9)
     below = estimate_normals(points, viewpoint=[0.1, 0.1, -1.0])
     np.testing.assert_allclose(below[:, 2], -1.0, atol=1e-9)
+
+
+def test_statistical_inliers_agree_with_the_naive_reference_and_drop_strays():
+    from stableplace.geometry.pointcloud import (_statistical_inliers_naive,
+                                                 statistical_inliers)
+    rng = np.random.default_rng(3)
+    surface = _box_points(400)
+    strays = rng.uniform(-1, 1, (6, 3)) * 0.05 + [0.0, 0.0, 0.08]
+    points = np.vstack([surface, strays])
+    fast = statistical_inliers(points)
+    assert np.array_equal(fast, _statistical_inliers_naive(points))
+    assert not fast[-6:].any() and fast[:-6].mean() > 0.95
+    assert statistical_inliers(points[:5]).all()          # too few to judge: all kept
+

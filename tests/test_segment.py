@@ -97,7 +97,9 @@ def test_the_object_cloud_is_the_part_in_the_table_frame(parts, seed):
     assert np.allclose(result.object_cloud.normals, scene.cloud.normals[result.object_index]
                        @ result.table_from_input.rotation.T)
     chosen = [c for c in result.clusters if c.chosen]
-    assert len(chosen) == 1 and chosen[0].size == len(result.object_index)
+    # The cluster less its stray points (statistical_inliers) is the object.
+    assert len(chosen) == 1 and 0.95 * chosen[0].size <= len(result.object_index) \
+        <= chosen[0].size
     assert len(result.clusters) == 2
 
 

@@ -250,6 +250,37 @@ def _as_points(points) -> np.ndarray:
     return points
 
 
+# --------------------------------------------------------------------------- outliers
+
+
+def statistical_inliers(points, k: int = 8, ratio: float = 3.0) -> np.ndarray:
+    """Mask (N,) of the points whose mean distance to their ``k`` nearest neighbours is
+    at most the mean of those distances over the cloud plus ``ratio`` standard deviations.
+
+    A sensor's stray points (a mixed pixel at an edge that survived fusion) sit a few
+    millimetres off the surface with few neighbours; the convex hull the predictor rests
+    a part on is made of exactly such extreme points.
+    """
+    points = _as_points(points)
+    if len(points) <= k:
+        return np.ones(len(points), dtype=bool)
+    distances, _ = cKDTree(points).query(points, k=k + 1)
+    spread = distances[:, 1:].mean(axis=1)              # column 0 is the point itself
+    return spread <= spread.mean() + ratio * spread.std()
+
+
+def _statistical_inliers_naive(points, k: int = 8, ratio: float = 3.0) -> np.ndarray:
+    """Slow reference for :func:`statistical_inliers`: all pairwise distances, sorted."""
+    points = _as_points(points)
+    if len(points) <= k:
+        return np.ones(len(points), dtype=bool)
+    spread = np.empty(len(points))
+    for index, point in enumerate(points):
+        distances = np.sort(np.linalg.norm(points - point, axis=1))
+        spread[index] = distances[1:k + 1].mean()
+    return spread <= spread.mean() + ratio * spread.std()
+
+
 # --------------------------------------------------------------------------- voxel grid
 
 
