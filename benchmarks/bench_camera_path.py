@@ -6,7 +6,8 @@
 For each part (default: part 0 of every test category), the simulator writes the six
 default camera frames, with the depth-noise model, of the part beside a cylindrical pin on
 a table 0.75 m high in a world turned about z and tilted (a random table pose per part);
-they are fused, segmented and predicted on (``stableplace.predict(..., segment=True)``).
+they are fused, segmented and predicted on (``stableplace.predict(..., segment=True)``,
+``near`` the part's centre of mass).
 The same part in the same pose is observed cleanly (``stableplace.observe``, no noise, the
 table's pixels removed by the renderer) and predicted on as well. Printed per part: the
 placement types of each (matched when their gravity directions in the part's frame lie
@@ -57,7 +58,9 @@ def run_part(spec: str, rng: np.random.Generator, seed: int, voxel_size: float) 
         scene = stableplace.fuse(Path(folder), voxel_size=voxel_size)
         times["fuse"] = time.perf_counter() - start
     start = time.perf_counter()
-    result = stableplace.predict(scene, segment=True)
+    # Near the part's centre of mass: a lab points at the part it means (here the part can
+    # be as large as the pin beside it, and the largest cluster is then ambiguous).
+    result = stableplace.predict(scene, segment=True, near=pose_world.apply(part.com))
     times["segment+predict"] = time.perf_counter() - start
     clean_cloud, pose_clean = stableplace.observe(part, seed=seed)
     clean = stableplace.predict(clean_cloud)
