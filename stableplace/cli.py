@@ -410,10 +410,10 @@ def predict_command(
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
-    from stableplace.predict import Pipeline, PredictConfig
+    from stableplace.geometry.pointcloud import PointCloud
+    from stableplace.predict import PredictConfig
     from stableplace.predict import verify as verify_placements
-    from stableplace.predict.api import object_cloud
-    from stableplace.predict.poses import placement_result
+    from stableplace.predict.api import predict_placements
     from stableplace.weights import load_pipeline
     _check_positive(noises=noises)
     near_point = None if near is None else _numbers(near, "X,Y,Z", "--near")
@@ -425,8 +425,7 @@ def predict_command(
         if verify:
             raise StableplaceError("--verify needs a mesh or URDF input (a cloud has no "
                                    "shape to simulate)")
-        cloud, table_from_input = object_cloud(read_cloud(source), segment, near_point,
-                                               hint="--segment")
+        cloud = read_cloud(source)
     else:
         if segment or near is not None:
             raise StableplaceError("--segment and --near take a scene cloud, not a mesh")
@@ -434,18 +433,20 @@ def predict_command(
         from stableplace.observation import observe
         obj = resolve_object(source, scale)
         cloud, pose_in = observe(obj, seed=seed)
-        table_from_input = None
-    stages = load_pipeline(weights)
-    config = PredictConfig(noises=noises, seed=seed, score_threshold=threshold)
-    prediction = Pipeline(stages, config).predict(cloud)
-    data = placement_result(prediction, cloud, table_from_input, pose_in).to_dict(str(source))
+    result = predict_placements(cloud, segment, near_point, load_pipeline(weights),
+                                PredictConfig(noises=noises, seed=seed,
+                                              score_threshold=threshold),
+                                observation_pose=pose_in, hint="--segment")
+    prediction = result.prediction
+    data = result.to_dict(str(source))
     stable = None
     if verify and obj is not None:
         stable = verify_placements(obj, prediction, pose_in)
         for entry, ok in zip(data["placements"], stable):
             entry["stable"] = bool(ok)
     if report is not None:
-        _write_predict_report(report, source, cloud, prediction, obj, pose_in, stable)
+        _write_predict_report(report, source, PointCloud(result.object_points), prediction,
+                              obj, pose_in, stable)
     if out is not None:
         from stableplace.io import write_json_atomic
         write_json_atomic(out, data)

@@ -52,8 +52,7 @@ def test_transform_moves_the_input_cloud_onto_the_same_table(prediction_of_a_box
         assert np.allclose(moved_down, -up_input, atol=1e-6)
         # quaternion + translation is the same motion as the 4×4.
         again = Pose.from_quaternion(pose.quaternion_xyzw, pose.translation)
-        assert again == Pose.from_matrix(pose.transform) or np.allclose(
-            again.matrix, pose.transform, atol=1e-9)
+        assert np.allclose(again.matrix, pose.transform, atol=1e-9)
 
 
 def test_object_in_table_maps_the_object_frame_into_the_placement(prediction_of_a_box):

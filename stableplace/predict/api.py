@@ -50,7 +50,8 @@ def object_cloud(points, segment: bool = False, near=None,
 
 def predict_placements(points, segment: bool = False, near=None, stages=None,
                        config: PredictConfig | None = None,
-                       observation_pose: Pose | None = None) -> PlacementResult:
+                       observation_pose: Pose | None = None,
+                       hint: str = "segment=True") -> PlacementResult:
     """Predict the stable placements of the object a cloud shows, as poses.
 
     Args:
@@ -65,11 +66,13 @@ def predict_placements(points, segment: bool = False, near=None, stages=None,
         observation_pose: the object's pose at observation (object → input frame) when it
             is known, e.g. a mesh observed in simulation; it maps ``object_in_table`` into
             the object's own frame.
+        hint: how the refusal of a cloud with a table names segmentation (the CLI:
+            ``--segment``).
 
     Returns:
         :class:`~stableplace.predict.poses.PlacementResult`.
     """
     from stableplace.predict.pipeline import Pipeline
-    cloud, table_from_input = object_cloud(points, segment, near)
+    cloud, table_from_input = object_cloud(points, segment, near, hint)
     prediction = Pipeline(stages, config).predict(cloud)
     return placement_result(prediction, cloud, table_from_input, observation_pose)

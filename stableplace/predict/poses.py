@@ -137,11 +137,8 @@ def placement_result(prediction: Prediction, cloud: PointCloud,
                            None if observation_pose is None else observation_pose.matrix)
 
 
-def _pose_fields(matrix: np.ndarray) -> dict:
-    pose = Pose.from_matrix(matrix)
-    return {"matrix": np.round(pose.matrix, 9).tolist(),
-            "quaternion_xyzw": np.round(pose.quaternion_xyzw, 9).tolist(),
-            "translation": np.round(pose.translation, 9).tolist()}
+def _pose_dict(matrix: np.ndarray) -> dict:
+    return Pose.from_matrix(matrix).to_dict()
 
 
 def placements_record(result: PlacementResult, source: str | None = None) -> dict:
@@ -157,13 +154,12 @@ def placements_record(result: PlacementResult, source: str | None = None) -> dic
     prediction = result.prediction
     placements = []
     for pose, placement in zip(result.placements, prediction.placements):
-        motion = Pose.from_matrix(pose.transform)
         placements.append({
             "type": pose.type, "score": round(pose.score, 6), "origin": pose.origin,
             "transform": np.round(pose.transform, 9).tolist(),
-            "quaternion_xyzw": np.round(motion.quaternion_xyzw, 9).tolist(),
-            "translation": np.round(motion.translation, 9).tolist(),
-            "object_in_table": _pose_fields(pose.object_in_table),
+            "quaternion_xyzw": np.round(pose.quaternion_xyzw, 9).tolist(),
+            "translation": np.round(pose.translation, 9).tolist(),
+            "object_in_table": _pose_dict(pose.object_in_table),
             "down": np.round(pose.down, 6).tolist(),
             # Deprecated: the table-frame form of the same motion.
             "rotation": np.round(placement.rotation, 8).tolist(),
@@ -173,9 +169,9 @@ def placements_record(result: PlacementResult, source: str | None = None) -> dic
     if source is not None:
         record["input"] = source
     record.update({
-        "table_from_input": _pose_fields(result.table_from_input),
+        "table_from_input": _pose_dict(result.table_from_input),
         "observation_pose": None if result.observation_pose is None
-        else _pose_fields(result.observation_pose),
+        else _pose_dict(result.observation_pose),
         "placements": placements, "types": result.types,
         "centroid": np.round(prediction.centroid, 8).tolist(),
         # Types at the same angle to this axis are one type (docs/prediction.md); table frame.

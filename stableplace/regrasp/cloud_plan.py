@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from stableplace.errors import StableplaceError
-from stableplace.geometry.pointcloud import as_point_cloud
 from stableplace.geometry.pose import Pose
 from stableplace.regrasp.placements import PlacementType, oracle_types
 from stableplace.sim.robot import ARM_JOINT_NAMES, BASE_POSITION, base_pose, base_yaw
@@ -96,12 +95,17 @@ def types_in_cloud_frame(types: list[PlacementType], mesh_pose: Pose) -> list[Pl
 
 def regrasp_cloud(cloud, goal="flip", base=None, seed: int = 0, noises: int = 1024,
                   placements: str = "predicted", mesh=None, mesh_pose: Pose | None = None,
+                  segment: bool = False, near=None, hint: str = "segment=True",
                   table_from_input: Pose | None = None, execute: bool = False,
                   gui: bool = False, convex_pieces: bool = True,
                   tilted_releases: bool = True, config=None) -> dict:
     """Plan (and, with ``execute``, run in PyBullet) a regrasp from an object-only cloud
     in the table frame; the plan JSON (docs/plan-format.md).
 
+    With ``segment``, ``cloud`` is a scene, cut down to its object first (``near``: a
+    point near it, input frame) and the segmentation's table frame replaces
+    ``table_from_input``; without it, a cloud that still holds a table is refused, the
+    error naming ``hint`` (:func:`stableplace.predict.api.object_cloud`).
     ``mesh`` (a :class:`RigidObject`) and ``mesh_pose`` (mesh → input frame at
     observation) stand for the real part: ``execute`` and ``placements="oracle"`` need
     them, the planner never sees them. ``config``: a :class:`~stableplace.regrasp.task.
@@ -125,7 +129,12 @@ def regrasp_cloud(cloud, goal="flip", base=None, seed: int = 0, noises: int = 10
     if placements == "oracle" and mesh is None:
         raise StableplaceError("--placements oracle with a cloud needs --mesh and "
                                "--mesh-pose (the true part's stable poses)")
-    cloud = as_point_cloud(cloud)
+    from stableplace.predict.api import object_cloud
+    # A scene is cut down to its object (its table frame replaces ``table_from_input``);
+    # an object cloud that still holds a table is refused, naming ``hint``.
+    cloud, found = object_cloud(cloud, segment, near, hint)
+    if segment:
+        table_from_input = found
     base = base_in_table(base, table_from_input)
     # The mesh at observation, mesh → table frame = the planner's object frame.
     in_table = None if mesh_pose is None else (
@@ -241,14 +250,11 @@ def plan_regrasp(points, goal="flip", base=None, seed: int = 0, noises: int = 10
     Returns:
         A :class:`RegraspPlan`; no plan is not an error, its ``reason`` says why.
     """
-    from stableplace.predict.api import object_cloud
     if table_from_input is not None and not isinstance(table_from_input, Pose):
         table_from_input = Pose.from_matrix(table_from_input)
-    points, found = object_cloud(points, segment, near)
-    if segment:
-        table_from_input = found
     data = regrasp_cloud(points, goal=goal, base=base, seed=seed, noises=noises,
-                         table_from_input=table_from_input, convex_pieces=convex_pieces,
+                         segment=segment, near=near, table_from_input=table_from_input,
+                         convex_pieces=convex_pieces,
                          tilted_releases=tilted_releases, config=config)
     return _as_plan(data)
 

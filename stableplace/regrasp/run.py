@@ -27,7 +27,6 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     from stableplace.io import write_json_atomic
     from stableplace.objects.spec import resolve_object
     from stableplace.observation import observe
-    from stableplace.predict.api import object_cloud
     from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
     from stableplace.regrasp.task import (
         RegraspConfig,
@@ -45,11 +44,9 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                                    "observed it: it is for mesh and catalog-part inputs")
         pose = None if mesh_pose is None else read_pose_file(mesh_pose)
         obj = None if mesh is None else resolve_object(mesh, scale)
-        cloud, table_from_input = object_cloud(read_cloud(source), segment, near,
-                                               hint="--segment")
-        data = regrasp_cloud(cloud, goal=goal, base=base, seed=seed, noises=noises,
-                             placements=placements, mesh=obj, mesh_pose=pose,
-                             table_from_input=table_from_input if segment else None,
+        data = regrasp_cloud(read_cloud(source), goal=goal, base=base, seed=seed,
+                             noises=noises, placements=placements, mesh=obj, mesh_pose=pose,
+                             segment=segment, near=near, hint="--segment",
                              execute=execute, gui=gui,
                              convex_pieces=convex_pieces, tilted_releases=tilted_releases)
     else:
