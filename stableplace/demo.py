@@ -4,8 +4,8 @@ Steps, each timed: make the part (catalog T-nut by default); find a *constrained
 placement (a random drop whose flip one pick-and-place cannot do, shown by the planner);
 observe it with the simulated cameras; predict placements with the bundled weights and
 verify them in simulation; plan the flip over the predicted types and execute it; write
-``placements.json``, ``plan.json``, ``report.html`` (everything embedded) and
-``summary.json``.
+``placements.json``, ``plan.json``, ``report.html`` (everything embedded, the executed
+flip as an animation too) and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     """Run the demo into ``out``; returns a short human-readable summary."""
     from stableplace.observation import initial_placement
     from stableplace.predict import Pipeline, verify
+    from stableplace.regrasp.recording import ExecutionRecorder
     from stableplace.regrasp.task import regrasp_predict_config, run_regrasp, types_from_prediction
     from stableplace.sim.observe import ObservationConfig, observe_placement
 
@@ -69,9 +70,10 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     timed("verify placements", start)
 
     start = time.perf_counter()
+    recorder = ExecutionRecorder()          # for the report's animation, not plan.json
     if len(types) > 1:
         result = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, "flip",
-                             np.random.default_rng(seed), execute=True)
+                             np.random.default_rng(seed), execute=True, recorder=recorder)
     else:
         result = {"plan": None, "one_step": None, "success": False,
                   "reason": "the predictor found fewer than two placement types",
@@ -87,7 +89,7 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
     result["initial_attempts"] = tries
     write_json_atomic(out / "plan.json", result)
     report = _write_report(out / "report.html", obj, cloud, prediction, stable,
-                           pose_in, result, timings)
+                           pose_in, result, timings, recorder.states)
     timed("report", start)
     bar.close()
     summary = {"object": obj.name, "types_predicted": len(prediction.types()),
@@ -110,7 +112,8 @@ def run_demo(out: Path, object_: str = "t_nut", seed: int = 0, noises: int = 102
         f"report: {report}"])
 
 
-def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, timings) -> Path:
+def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, timings,
+                  states) -> Path:
     from stableplace.html_report import HtmlReport
     from stableplace.regrasp.report import regrasp_section
     from stableplace.report_sections import observation_section, prediction_section, timings_section
@@ -120,7 +123,7 @@ def _write_report(path: Path, obj, cloud, prediction, stable, pose_in, result, t
         observation_section(report, cloud, images, f"catalog part {obj.name}, observed in "
                                                    "a random initial placement")
         prediction_section(report, prediction, images, obj, pose_in, stable)
-        regrasp_section(report, obj, result, images)
+        regrasp_section(report, obj, result, images, states)
         timings_section(report, {**timings, **{f"regrasp: {k}": v for k, v in
                                                result.get("timings", {}).items()}})
         return report.write(path)

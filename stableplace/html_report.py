@@ -27,9 +27,20 @@ th { background: #f3f3f3; } td:first-child, th:first-child { text-align: left; }
 """
 
 
+#: Image types a report embeds, by file suffix (an animated GIF or WebP plays as it is).
+IMAGE_TYPES = {".png": "image/png", ".gif": "image/gif", ".webp": "image/webp",
+               ".jpg": "image/jpeg", ".jpeg": "image/jpeg"}
+
+
 def image_data_uri(path: Path) -> str:
-    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-    return f"data:image/png;base64,{data}"
+    """The file as a ``data:`` URI, its MIME type from its suffix (:data:`IMAGE_TYPES`)."""
+    path = Path(path)
+    mime = IMAGE_TYPES.get(path.suffix.lower())
+    if mime is None:
+        raise ValueError(f"{path.name}: not an image type a report embeds "
+                         f"({', '.join(IMAGE_TYPES)})")
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f"data:{mime};base64,{data}"
 
 
 @dataclass

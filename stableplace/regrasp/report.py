@@ -9,8 +9,9 @@ from stableplace.html_report import HtmlReport
 from stableplace.report_sections import observation_section, timings_section
 
 
-def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
-    """The HTML report of one regrasp: observed cloud, the types planned with, the plan."""
+def write_regrasp_report(path: Path, obj, cloud, data: dict, states=None) -> Path:
+    """The HTML report of one regrasp: observed cloud, the types planned with, the plan
+    (and, given the execution's recorded ``states``, its animation: :func:`regrasp_section`)."""
     report = HtmlReport(f"stableplace regrasp: {obj.name}")
     with tempfile.TemporaryDirectory() as images:
         observation_section(report, cloud, Path(images), str(data.get("input")))
@@ -18,14 +19,19 @@ def write_regrasp_report(path: Path, obj, cloud, data: dict) -> Path:
             ["type", "score", "gravity direction (object frame)"],
             [[t["id"], f"{t['score']:.3f}", " ".join(f"{v:+.2f}" for v in t["down"])]
              for t in data.get("types", [])])
-        regrasp_section(report, obj, data, Path(images))
+        regrasp_section(report, obj, data, Path(images), states)
         timings_section(report, data.get("timings", {}))
         return report.write(path)
 
 
-def regrasp_section(report, obj, result: dict, images: Path) -> None:
-    """The plan step by step: a frame at each pick and each place, and the outcome."""
+def regrasp_section(report, obj, result: dict, images: Path, states=None) -> None:
+    """The plan step by step: an overview of the robot at the start, a close-up at each
+    pick and each place, the final pose and the outcome; with ``states``
+    (:class:`~stableplace.regrasp.recording.RecordedState` of the execution, the part's
+    pose in ``obj``'s mesh frame) an animation of the execution after the overview.
+    ``images``: a folder for the pictures while the report is written."""
     from stableplace.geometry.pose import Pose
+    from stableplace.regrasp.animation import write_animation
     from stableplace.regrasp.frames import FrameRenderer
     from stableplace.sim.robot import HOME, MAX_OPENING
     section = report.section("Regrasp plan", "regrasp")
@@ -40,8 +46,14 @@ def regrasp_section(report, obj, result: dict, images: Path) -> None:
         initial = result.get("initial")
         if initial:
             section.figure(frames.render(initial["rotation"], initial["position"], HOME,
-                                         MAX_OPENING, images / "initial.png"),
-                           f"initial placement, type {initial['type']}")
+                                         MAX_OPENING, images / "initial.png", close=False),
+                           f"initial placement, type {initial['type']}: the robot beside "
+                           "the table")
+        if states:
+            animation = write_animation(obj, states, images / "execution.gif", base=base)
+            section.figure(animation.path, f"the execution, {animation.seconds:.0f} s of "
+                                           f"simulated time played {animation.speedup:g}× "
+                                           "faster (close-up following the part)")
         for index, step in enumerate(steps, 1):
             for phase in ("pick", "place"):
                 node = step[phase]

@@ -28,6 +28,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     from stableplace.objects.spec import resolve_object
     from stableplace.observation import observe
     from stableplace.regrasp.cloud_plan import base_in_table, read_pose_file, regrasp_cloud
+    from stableplace.regrasp.recording import ExecutionRecorder
     from stableplace.regrasp.task import (
         RegraspConfig,
         check_goal,
@@ -38,6 +39,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     # Argument errors first, before seconds of observing and predicting.
     check_placement_source(placements)
     check_goal(goal)
+    recorder = None
     if is_cloud_file(source):
         if report is not None:
             raise StableplaceError("--report draws the part's mesh as the simulator "
@@ -58,11 +60,14 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
         obj = resolve_object(source, scale)
         cloud, pose_in = observe(obj, seed=seed)
         types = placement_types(placements, obj, cloud, pose_in, noises=noises, seed=seed)
+        # The report's animation of the execution (the states stay out of the JSON).
+        recorder = ExecutionRecorder() if execute and report is not None else None
         data = run_regrasp(obj, pose_in.to_local(cloud.points), types, pose_in, goal,
                            np.random.default_rng(seed), execute=execute, gui=gui,
                            config=RegraspConfig(noises=noises, convex_pieces=convex_pieces,
                                                 tilted_releases=tilted_releases),
-                           base=None if base is None else base_in_table(base))
+                           base=None if base is None else base_in_table(base),
+                           recorder=recorder)
     data["input"] = str(source)
     data["placements"] = placements
     if data.get("plan") is None:
@@ -80,7 +85,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
         write_json_atomic(out, data)
     if report is not None:
         from stableplace.regrasp.report import write_regrasp_report
-        write_regrasp_report(report, obj, cloud, data)
+        write_regrasp_report(report, obj, cloud, data,
+                             recorder.states if recorder is not None else None)
     return data
 
 

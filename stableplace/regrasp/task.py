@@ -217,7 +217,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
                 execute: bool = False, gui: bool = False,
                 config: RegraspConfig | None = None, only_constrained: bool = False,
                 base: Pose | None = None, table_from_input: Pose | None = None,
-                mesh_pose: Pose | None = None, trajectories: bool = True) -> dict:
+                mesh_pose: Pose | None = None, trajectories: bool = True,
+                recorder=None) -> dict:
     """Plan (and execute) the regrasp of an object observed at ``pose_in``.
 
     Args:
@@ -235,6 +236,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
             tracks the part in the object frame.
         trajectories: also compute every step's phases (:mod:`stableplace.regrasp.
             trajectory`) into the plan; done before any execution.
+        recorder: an :class:`~stableplace.regrasp.recording.ExecutionRecorder` that samples
+            the execution's states (for an animation); they are not put into the result.
 
     Returns:
         The plan JSON (see docs/regrasp.md); failures are reported in it with a reason,
@@ -305,7 +308,7 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         if execute and not (only_constrained and plan.one_step["possible"]):
             start = time.perf_counter()
             _execute(obj, planner, plan, rotation_in, position_in, goal_id, result, gui,
-                     config, mesh_pose)
+                     config, mesh_pose, recorder)
             result["timings"]["execute"] = round(time.perf_counter() - start, 3)
         return result
     finally:
@@ -343,7 +346,8 @@ def _at_node(outcome, node, config: RegraspConfig) -> bool:
 
 
 def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, result: dict,
-             gui: bool, config: RegraspConfig, mesh_pose: Pose | None = None) -> None:
+             gui: bool, config: RegraspConfig, mesh_pose: Pose | None = None,
+             recorder=None) -> None:
     if obj is None:
         raise StableplaceError("--execute needs the object's mesh to simulate")
     executed = []
@@ -356,6 +360,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             sim = Pose(rotation, position) @ mesh_pose
             scene.world.set_pose(body, sim.rotation, sim.translation)
         settle(scene.world, body, RestConfig(max_time=2.0))
+        if recorder is not None:
+            recorder.attach(scene, body)
         executor = Executor(scene, body, planner.scene, config.execution, points=planner.points,
                             object_frame=None if mesh_pose is None else mesh_pose.matrix)
         reason = ""

@@ -100,6 +100,10 @@ class World:
         self.plane = self.client.createMultiBody(0.0, plane_shape)
         self._apply_surface(self.plane)
         self.sim_time = 0.0
+        #: Called as ``on_step(time)`` after every physics step (``time``: the simulated
+        #: seconds then), when set. For observers that only read states (a recording of an
+        #: execution): stepping or changing anything from it would change the simulation.
+        self.on_step = None
 
     # -- lifetime ---------------------------------------------------------------------
     def close(self) -> None:
@@ -223,8 +227,11 @@ class World:
         return len(self.client.getContactPoints(body.uid, self.plane)) > 0
 
     def step(self, count: int = 1) -> None:
-        for _ in range(count):
+        for k in range(count):
             self.client.stepSimulation()
+            if self.on_step is not None:
+                self.on_step(self.sim_time + (k + 1) * self.physics.timestep)
+        # Added once per call, as always: sim_time must not depend on whether anyone observes.
         self.sim_time += count * self.physics.timestep
 
 
