@@ -4,11 +4,11 @@ Any primitive that runs in a simulated :class:`~stableplace.sim.robot.Scene` (th
 pick-and-place steps of :mod:`stableplace.regrasp.execute`, or another) is animated the same
 way: record it with an :class:`~stableplace.regrasp.recording.ExecutionRecorder`, then
 :func:`write_animation` renders the states kinematically (:class:`~stableplace.regrasp.
-frames.FrameRenderer`) with a close-up camera that follows the part, from the side away
-from the robot base (:func:`stableplace.regrasp.frames.close_camera`).
+frames.FrameRenderer`) with a close-up camera that follows the part and turns smoothly to
+look across the hand while the hand is at the part (:mod:`stableplace.regrasp.frames`).
 
 Cost: TinyRenderer draws a 320×240 frame of the robot in ~50 ms of CPU time; at most
-``max_frames`` (default 72) are drawn, so an animation costs a few seconds, and they are
+``max_frames`` (default 60) are drawn, so an animation costs a few seconds, and they are
 written with one shared 64-colour palette (a few hundred kB for a two-step T-nut flip).
 """
 
@@ -21,10 +21,18 @@ import numpy as np
 from PIL import Image
 
 from stableplace.geometry.rotations import geodesic_distance
-from stableplace.regrasp.frames import HAND_SIZE, FrameRenderer, close_camera
+from stableplace.regrasp.frames import (
+    HAND_SIZE,
+    FrameRenderer,
+    aimed_camera,
+    away_from_base,
+    hand_direction,
+)
 
 #: s: the camera follows the part's centre averaged over this much time either side.
 _FOLLOW_S = 0.5
+#: s: its view direction is averaged over this much time either side.
+_TURN_S = 1.0
 #: The animation's region is this many times the part (or the hand, if larger): the
 #: fingers are in the picture as they approach.
 _REGION_SCALE = 1.5
@@ -41,7 +49,7 @@ class Animation:
 
 
 def write_animation(obj, states, path: Path, base=None, size: tuple[int, int] = (320, 240),
-                    max_frames: int = 72, speedup: float = 3.0) -> Animation:
+                    max_frames: int = 60, speedup: float = 3.0) -> Animation:
     """Write an animated GIF of recorded states to ``path`` (atomically).
 
     Args:
@@ -110,19 +118,33 @@ def pick_states(states, count: int) -> np.ndarray:
 def _cameras(frames: FrameRenderer, states) -> list:
     """A close-up per state that follows the part: aimed at its centre averaged over
     ±``_FOLLOW_S`` of simulated time (a steady camera, not one that shakes with every
-    swing), the region large enough for the part and the fingers around it."""
-    centres = []
+    swing), the region large enough for the part and the fingers around it, the view
+    turning smoothly (averaged over ±``_TURN_S``) towards :func:`~stableplace.regrasp.
+    frames.hand_direction` while the hand is at the part, else from the side away from
+    the base."""
+    base = frames.scene.base_position
+    centres, directions, defaults = [], [], []
     for state in states:
-        frames.set_state(state.object_rotation, state.object_position, None, 0.0)
-        centres.append(frames.part_centre())
-    centres = np.asarray(centres)
+        frames.set_state(state.object_rotation, state.object_position, state.joints,
+                         state.opening)
+        centre = frames.part_centre()
+        tcp_rotation, tcp = frames.scene.tcp_pose()
+        default = away_from_base(centre, base)
+        near = np.linalg.norm(tcp - centre) <= frames.part_size + HAND_SIZE
+        directions.append(hand_direction(tcp_rotation, centre, base) if near else default)
+        centres.append(centre)
+        defaults.append(default)
+    centres, directions = np.asarray(centres), np.asarray(directions)
     times = np.array([state.time for state in states])
     region = _REGION_SCALE * max(frames.part_size, HAND_SIZE)
     cameras = []
-    for time in times:
-        near = np.abs(times - time) <= _FOLLOW_S
-        cameras.append(close_camera(centres[near].mean(axis=0), region,
-                                    frames.scene.base_position))
+    for time, default in zip(times, defaults):
+        follow = np.abs(times - time) <= _FOLLOW_S
+        turn = np.abs(times - time) <= _TURN_S
+        # The default direction weighs in: hand directions of opposite signs (the hand
+        # turned past the side view) must not cancel out.
+        direction = directions[turn].mean(axis=0) + 0.3 * default
+        cameras.append(aimed_camera(centres[follow].mean(axis=0), region, direction))
     return cameras
 
 

@@ -83,15 +83,20 @@ def close_camera(target, size: float, base_position, fov: float = 40.0) -> Camer
     return aimed_camera(target, size, away_from_base(target, base_position), fov)
 
 
-def hand_camera(target, size: float, tcp_rotation, base_position, fov: float = 40.0) -> Camera:
-    """A close-up of the hand at work: looking along the TCP's x axis (across both the
-    approach and the closing axis, so the part shows between the two fingers, not behind
-    the hand), from that axis' end higher up and farther from the base."""
+def hand_direction(tcp_rotation, target, base_position) -> np.ndarray:
+    """(3,) unit direction from ``target`` to a camera that sees the hand at work: the
+    TCP's x axis (across both the approach and the closing axis, so the part shows between
+    the two fingers, not behind the hand), towards its end higher up and farther from the
+    base at ``base_position``."""
     side = np.asarray(tcp_rotation, dtype=float)[:, 0]
     away = away_from_base(target, base_position, 0.0, 0.0)
-    if side @ away + side[2] < 0:
-        side = -side
-    return aimed_camera(target, size, side, fov)
+    return side if side @ away + side[2] >= 0 else -side
+
+
+def hand_camera(target, size: float, tcp_rotation, base_position, fov: float = 40.0) -> Camera:
+    """A close-up of a region of diameter ``size`` (m) around ``target`` (3,) seen from
+    :func:`hand_direction`."""
+    return aimed_camera(target, size, hand_direction(tcp_rotation, target, base_position), fov)
 
 
 def overview_camera(part, base_position, fov: float = 50.0) -> Camera:
