@@ -7,12 +7,16 @@ Whether the demo's one seeded flip succeeds is a per-machine result (docs/regras
 on every machine (tests/plans.py). That T-nut flips do succeed is asserted as a rate in
 tests/test_regrasp.py."""
 
+import base64
+import io
 import json
+import re
 import subprocess
 import sys
 
 from browser import render_in_chromium
 from plans import check_regrasp_record
+from PIL import Image
 
 from stableplace.demo import MAX_TRIES
 
@@ -48,7 +52,13 @@ def test_demo_plans_a_constrained_flip_and_writes_a_consistent_report(tmp_path):
     assert all(0.0 <= p["score"] <= 1.0 for p in placements["placements"])
     seen = render_in_chromium(out / "report.html", tmp_path)
     assert seen["sections"] == ["observation", "placements", "regrasp", "timings"]
-    # observed cloud + one picture per type + initial, two per step and the final pose
+    # observed cloud + one picture per type + initial, the animation, two per step and the
+    # final pose
     assert len(seen["images"]) >= 1 + summary["types_predicted"] + 2 * summary[
-        "steps_executed"] + 2
+        "steps_executed"] + 3
     assert all(seen["images"])
+    # The executed flip as an animated GIF, its frames at the size the docs give.
+    gifs = re.findall(r'src="data:image/gif;base64,([^"]+)"', (out / "report.html").read_text())
+    assert len(gifs) == 1
+    with Image.open(io.BytesIO(base64.b64decode(gifs[0]))) as gif:
+        assert gif.is_animated and gif.n_frames > 10 and gif.size == (320, 240)

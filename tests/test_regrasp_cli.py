@@ -56,6 +56,7 @@ def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements
     assert seen["sections"] == ["observation", "types", "regrasp", "timings"]
     # the cloud, the initial placement and a pick and a place frame per planned step
     assert len(seen["images"]) == 2 + 2 * len(plan["steps"]) and all(seen["images"])
+    assert "data:image/gif" not in report.read_text()      # no animation without execution
 
 
 @pytest.mark.parametrize("args, message", [
