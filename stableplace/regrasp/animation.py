@@ -128,10 +128,10 @@ def _cameras(frames: FrameRenderer, states) -> list:
         frames.set_state(state.object_rotation, state.object_position, state.joints,
                          state.opening)
         centre = frames.part_centre()
-        tcp_rotation, tcp = frames.scene.tcp_pose()
+        tcp_rotation, _ = frames.scene.tcp_pose()
         default = away_from_base(centre, base)
-        near = np.linalg.norm(tcp - centre) <= frames.part_size + HAND_SIZE
-        directions.append(hand_direction(tcp_rotation, centre, base) if near else default)
+        directions.append(hand_direction(tcp_rotation, centre, base)
+                          if frames.hand_at_part() else default)
         centres.append(centre)
         defaults.append(default)
     centres, directions = np.asarray(centres), np.asarray(directions)

@@ -152,11 +152,16 @@ class FrameRenderer:
         centre = self.part_centre()
         tcp_rotation, tcp = self.scene.tcp_pose()
         size = max(self.part_size, HAND_SIZE)
-        gap = float(np.linalg.norm(tcp - centre))
-        if gap <= _TCP_NEAR:
-            return hand_camera(0.5 * (centre + tcp), size + gap, tcp_rotation,
-                               self.scene.base_position)
+        if self.hand_at_part():
+            return hand_camera(0.5 * (centre + tcp), size + float(np.linalg.norm(tcp - centre)),
+                               tcp_rotation, self.scene.base_position)
         return close_camera(centre, size, self.scene.base_position)
+
+    def hand_at_part(self) -> bool:
+        """Whether the TCP is within ``_TCP_NEAR`` of the part's centre, as they are set
+        now (then a close-up shows the hand too)."""
+        _, tcp = self.scene.tcp_pose()
+        return bool(np.linalg.norm(tcp - self.part_centre()) <= _TCP_NEAR)
 
     def image(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """(H, W, 3) uint8 colours and the (H, W) bool mask of the part's pixels."""

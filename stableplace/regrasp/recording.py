@@ -35,7 +35,7 @@ class ExecutionRecorder:
 
     At most ``max_states`` are kept: when full, every other state is dropped and the
     interval doubles, so a long execution is still covered from start to end at a coarser
-    rate (memory stays bounded, ~0.2 KB a state).
+    rate (memory stays bounded, under 1 kB a state).
     """
 
     def __init__(self, interval: float = 0.1, max_states: int = 600):
