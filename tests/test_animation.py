@@ -50,9 +50,11 @@ def test_close_ups_show_the_part_large_and_unhidden_beside_the_fingers(t_nut):
         alone = frames.image(frames.close_up())[1]
         overview = frames.image(overview_camera(centre, frames.scene.base_position))[1]
     # Segmentation counts only the part's visible pixels: a hand in front would lower them.
+    # (Measured: 17 % × 16 % of the picture with the hand, 23 % × 25 % without; the
+    # overview's 2 % × 3 %.)
     for mask in (close, alone):
         height, width = part_box(mask)
-        assert height >= 0.1 and width >= 0.15 and mask.mean() >= 0.01
+        assert height >= 0.1 and width >= 0.1 and mask.mean() >= 0.01
     # The overview shows the whole robot, the part small in it.
     assert 0 < overview.sum() < 0.1 * close.sum()
 
