@@ -270,7 +270,7 @@ def approach_directions(closing: np.ndarray, count: int, offset: float,
 
 
 def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0.0015,
-                    half_width: float = 0.007, chunk: int = 128) -> np.ndarray:
+                    half_width: float = 0.007, chunk: int = 256) -> np.ndarray:
     """(G,) width of the contact patch of the narrower finger of each grasp (object-frame
     TCP poses), from the cloud ``points``.
 
@@ -282,36 +282,54 @@ def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0
     squeezed (random object ``030`` fell out of a 120 N grasp held at two points when
     the hand turned), the face's width for a flat contact.
     """
-    from stableplace.grasping.hand import FINGER_LENGTH, FINGER_START, TCP_OFFSET
+    from stableplace.grasping.hand import (
+        FINGER_LENGTH,
+        FINGER_START,
+        TCP_OFFSET,
+        points_in_frames,
+    )
     z_low, z_tip = FINGER_START - TCP_OFFSET, FINGER_START + FINGER_LENGTH - TCP_OFFSET
     widths = np.zeros(len(grasp_poses))
     for start in range(0, len(grasp_poses), chunk):
         poses = grasp_poses[start:start + chunk]
-        local = np.einsum("gji,gnj->gni", poses[:, :3, :3],
-                          points[None] - poses[:, None, :3, 3])             # (B, N, 3)
-        x, y, z = local[..., 0], local[..., 1], local[..., 2]
-        footprint = (np.abs(x) <= half_width) & (z >= z_low) & (z <= z_tip)
+        x, z = points_in_frames(poses, points, axes=(0, 2))            # (B, N) each
+        # A pad's footprint holds a few per cent of the points: the rest is done on
+        # those alone, as flat (grasp, point) lists.
+        inside = np.abs(x) <= half_width
+        inside &= z >= z_low
+        inside &= z <= z_tip
+        grasp, point = np.nonzero(inside)
+        fx, fz = x[grasp, point], z[grasp, point]
+        fy = np.einsum("nk,nk->n", points[point] - poses[grasp, :3, 3], poses[grasp, :3, 1])
         narrowest = np.full(len(poses), np.inf)
         for side in (1.0, -1.0):
-            outward = np.where(footprint & (side * y > 0), side * y, -np.inf)
-            patch = outward >= outward.max(axis=1, keepdims=True) - band
-            patch &= np.isfinite(outward)
-            narrowest = np.minimum(narrowest, _strip_width(x, z, patch))
+            outward = side * fy
+            under = outward > 0
+            g, out = grasp[under], outward[under]
+            top = np.full(len(poses), -np.inf)
+            np.maximum.at(top, g, out)
+            patch = out >= top[g] - band
+            narrowest = np.minimum(narrowest, _strip_widths(g[patch], fx[under][patch],
+                                                            fz[under][patch], len(poses)))
         widths[start:start + chunk] = narrowest
     return widths
 
 
-def _strip_width(x: np.ndarray, z: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(B,) √12 × the smaller principal standard deviation of the (x, z) points in each
-    row's ``mask`` (0 for fewer than three points)."""
-    count = mask.sum(axis=1)
-    n = np.maximum(count, 1)
-    mx, mz = (x * mask).sum(axis=1) / n, (z * mask).sum(axis=1) / n
-    dx, dz = (x - mx[:, None]) * mask, (z - mz[:, None]) * mask
-    sxx, szz, sxz = (dx * dx).sum(axis=1) / n, (dz * dz).sum(axis=1) / n, \
-        (dx * dz).sum(axis=1) / n
+def _strip_widths(group: np.ndarray, x: np.ndarray, z: np.ndarray, count: int
+                  ) -> np.ndarray:
+    """(count,) √12 × the smaller principal standard deviation of the (x, z) points of
+    each group (``group``: each point's group index in [0, count)); 0 for groups of
+    fewer than three points."""
+    n = np.bincount(group, minlength=count).astype(float)
+    safe = np.maximum(n, 1.0)
+    mx = np.bincount(group, x, minlength=count) / safe
+    mz = np.bincount(group, z, minlength=count) / safe
+    dx, dz = x - mx[group], z - mz[group]
+    sxx = np.bincount(group, dx * dx, minlength=count) / safe
+    szz = np.bincount(group, dz * dz, minlength=count) / safe
+    sxz = np.bincount(group, dx * dz, minlength=count) / safe
     smallest = 0.5 * (sxx + szz) - np.sqrt(0.25 * (sxx - szz) ** 2 + sxz ** 2)
-    return np.where(count >= 3, np.sqrt(12.0 * np.maximum(smallest, 0.0)), 0.0)
+    return np.where(n >= 3, np.sqrt(12.0 * np.maximum(smallest, 0.0)), 0.0)
 
 
 def sample_grasps(points: np.ndarray, rng: np.random.Generator,
@@ -355,9 +373,10 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
     widths = np.asarray(widths)
     probe = points[rng.choice(len(points), min(len(points), config.probe_points),
                               replace=False)]
-    keep = hand_clear_of_cloud(poses, probe, pregrasp_opening(widths)) & \
-        hand_clear_of_cloud(poses, probe, widths + 0.004)
-    kept = np.flatnonzero(keep)
+    # Closed to the part (+4 mm), the fingers reject most candidates; the pre-grasp
+    # opening is checked on the rest only.
+    kept = np.flatnonzero(hand_clear_of_cloud(poses, probe, widths + 0.004))
+    kept = kept[hand_clear_of_cloud(poses[kept], probe, pregrasp_opening(widths[kept]))]
     # The patches from the whole cloud: the subsample leaves a 1 cm face a few points.
     patches = contact_patches(poses[kept], dense)
     return [Grasp(n, poses[k], float(widths[k]), contact_list[k], float(patch))

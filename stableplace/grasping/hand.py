@@ -76,20 +76,51 @@ def finger_points(opening: float) -> np.ndarray:
                       for rotation, origin in _finger_transforms(opening)])
 
 
+def points_in_frames(poses: np.ndarray, points: np.ndarray, axes=(0, 1, 2)) -> np.ndarray:
+    """(A, B, N) coordinates along ``axes`` (A of x = 0, y = 1, z = 2) of the (N, 3)
+    ``points`` in each of the (B, 4, 4) frames ``poses`` (both given in one frame, e.g. the
+    object's): ``out[a, g, n]`` is component ``axes[a]`` of ``poses[g]⁻¹ · points[n]``.
+
+    One matrix product of the points (homogeneous) with the frames' axes side by side:
+    an ``einsum`` of the same (B, N, 3) result took most of the grasp sampling's time."""
+    rotations, origins = poses[:, :3, :3], poses[:, :3, 3]
+    axes = list(axes)
+    chosen = rotations[:, :, axes].transpose(2, 0, 1)                 # (A, B, 3)
+    offsets = -np.einsum("gj,agj->ag", origins, chosen)               # (A, B)
+    rows = np.concatenate([chosen, offsets[..., None]], axis=-1).reshape(-1, 4)
+    homogeneous = np.hstack([points, np.ones((len(points), 1))])
+    return (rows @ homogeneous.T).reshape(len(axes), len(poses), len(points))
+
+
 def points_inside_hand(points_tcp: np.ndarray, opening: float, margin: float = 0.0
                        ) -> np.ndarray:
     """(…, N) mask of TCP-frame points inside the open hand (palm, wrist, fingers) grown
     by ``margin``."""
-    inside = np.zeros(points_tcp.shape[:-1], dtype=bool)
+    points_tcp = np.asarray(points_tcp, dtype=float)
+    return _inside_hand(points_tcp[..., 0], points_tcp[..., 1], points_tcp[..., 2],
+                        opening, margin)
+
+
+def _inside_hand(x: np.ndarray, y: np.ndarray, z: np.ndarray, opening: float,
+                 margin: float) -> np.ndarray:
+    """:func:`points_inside_hand` of TCP-frame coordinates given as three arrays of one
+    shape (comparisons per coordinate, no (…, 3) temporaries)."""
+    inside = np.zeros(x.shape, dtype=bool)
     for low, high in hand_boxes():
-        inside |= np.all((points_tcp >= low - margin) & (points_tcp <= high + margin), axis=-1)
+        low, high = low - margin, high + margin
+        inside |= (x >= low[0]) & (x <= high[0]) & (y >= low[1]) & (y <= high[1]) \
+            & (z >= low[2]) & (z <= high[2])
     vertices, normals, offsets = finger_hull()
     low, high = vertices.min(axis=0) - margin, vertices.max(axis=0) + margin
     for rotation, origin in _finger_transforms(opening):
-        local = (points_tcp - origin) @ rotation        # into the finger's frame
+        # Into the finger's frame: its rotation is diag(±1, ±1, 1).
+        sign = rotation[0, 0]
+        fx, fy, fz = sign * (x - origin[0]), sign * (y - origin[1]), z - origin[2]
         # The hull's 32 planes only for the few points inside its bounding box.
-        near = np.all((local >= low) & (local <= high), axis=-1) & ~inside
-        inside[near] = np.all(local[near] @ normals.T <= offsets + margin, axis=-1)
+        near = (fx >= low[0]) & (fx <= high[0]) & (fy >= low[1]) & (fy <= high[1]) \
+            & (fz >= low[2]) & (fz <= high[2]) & ~inside
+        local = np.stack([fx[near], fy[near], fz[near]], axis=-1)
+        inside[near] = np.all(local @ normals.T <= offsets + margin, axis=-1)
     return inside
 
 
@@ -104,9 +135,8 @@ def hand_clear_of_cloud(grasp_poses: np.ndarray, points: np.ndarray, opening,
                                     max(1, int(np.ceil(np.sum(openings == value) / chunk)))):
             if len(index) == 0:
                 continue
-            rotations, origins = grasp_poses[index, :3, :3], grasp_poses[index, :3, 3]
-            local = np.einsum("gji,gnj->gni", rotations, points[None] - origins[:, None])
-            clear[index] = ~points_inside_hand(local, float(value), margin).any(axis=1)
+            x, y, z = points_in_frames(grasp_poses[index], points)
+            clear[index] = ~_inside_hand(x, y, z, float(value), margin).any(axis=1)
     return clear
 
 
