@@ -281,3 +281,22 @@ def test_a_pad_on_a_face_has_a_wide_patch_and_one_on_an_edge_a_narrow_one():
     turned = cube @ rotation_about_z(np.pi / 4).T
     on_edges = contact_patches(on_faces, turned)[0]
     assert on_edges < 0.004
+
+
+def test_hand_lowest_height_agrees_with_every_corner_of_the_hand_model():
+    """The per-finger shortcut of the pre-filter against the plain minimum over all of
+    :func:`hand_corners` (boxes and both fingers' hull vertices) of each grasp's opening."""
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.grasping.hand import hand_corners, hand_lowest_height
+    rng = np.random.default_rng(9)
+    poses = np.tile(np.eye(4), (40, 1, 1))
+    poses[:, :3, :3] = Rotation.random(40, random_state=3).as_matrix()
+    poses[:, :3, 3] = rng.uniform(-0.03, 0.03, (40, 3))
+    openings = rng.uniform(0.0, 0.08, 40)
+    rotation, position = Rotation.random(random_state=4).as_matrix(), np.array([0.1, 0.2, 0.03])
+    naive = [min((pose[:3, :3] @ corner + pose[:3, 3]) @ rotation[2] + position[2]
+                 for corner in hand_corners(float(opening)))
+             for pose, opening in zip(poses, openings)]
+    assert np.allclose(hand_lowest_height(poses, rotation, position, openings), naive,
+                       atol=1e-12)

@@ -344,8 +344,17 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
         downs: (T, 3) object-frame gravity directions of the placement types the grasps
             are for; adds the targeted approaches of :func:`approach_directions`.
     """
-    from stableplace.grasping.hand import hand_clear_of_cloud, pregrasp_opening
+    from threadpoolctl import threadpool_limits
     config = config or GraspConfig()
+    # The matrix products here are thin (4 columns) and memory-bound: BLAS threads only
+    # contend (on a busy 2-core machine they tripled the CPU time of the hand checks).
+    with threadpool_limits(1, user_api="blas"):
+        return _sample_grasps(points, rng, config, downs)
+
+
+def _sample_grasps(points: np.ndarray, rng: np.random.Generator, config: GraspConfig,
+                   downs: np.ndarray | None) -> list[Grasp]:
+    from stableplace.grasping.hand import hand_clear_of_cloud, pregrasp_opening
     points = np.asarray(points, dtype=float)
     dense = points
     if len(points) > config.cloud_points:

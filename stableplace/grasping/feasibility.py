@@ -7,8 +7,10 @@ order (cheapest first, each stage counted in :class:`FeasibilityReport`):
    come from under the table's horizon);
 2. the model of the hand (palm and wrist boxes, the fingers' collision hulls), open to
    the grasp's width + 2 cm (:mod:`stableplace.grasping.hand`), stays above the table;
-3. inverse kinematics reaches the TCP pose within joint limits (random restarts, checked by
-   forward kinematics, :meth:`Scene.solve_ik`);
+3. inverse kinematics reaches the TCP pose within joint limits (all grasps of the pose in
+   one numpy batch, :meth:`Scene.solve_ik_batch`; PyBullet's IK with random restarts for
+   those it misses, :meth:`Scene.solve_ik`; every answer checked by PyBullet's forward
+   kinematics);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
    (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`);
 5. the approach pose (``approach_distance`` back along the approach) and the lift pose
@@ -28,7 +30,7 @@ import numpy as np
 
 from stableplace.grasping.candidates import Grasp
 from stableplace.grasping.hand import hand_lowest_height
-from stableplace.sim.robot import Scene, tcp_pose_for
+from stableplace.sim.robot import HOME, Scene, tcp_pose_for
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,8 @@ class FeasibilityConfig:
     table_clearance: float = 0.0        # hand model above the table (pre-filter), metres
     approach_distance: float = 0.08
     lift_height: float = 0.10
-    ik_restarts: int = 1                # random restarts after the seeds and HOME
+    #: random restarts of the grasp's IK after HOME (:meth:`Scene.solve_ik_batch`)
+    ik_restarts: int = 4
     max_joint_jump: float = 1.2         # rad: approach/lift must stay near the grasp solution
     table_margin: float = 0.0005        # PyBullet's check of the real meshes
     object_margin: float = 0.0
@@ -69,9 +72,28 @@ class FeasibilityReport:
         return f"{len(self.solutions)} feasible" + (f" ({', '.join(parts)})" if parts else "")
 
 
+#: The last grasp lists' (poses, openings), by the ids of their grasps: a planner runs
+#: stages 1–2 of its one list for every type, roll, tilt and node. Each entry holds its
+#: grasps, so that no id is reused while it is cached.
+_ARRAYS: dict[tuple, tuple[list, np.ndarray, np.ndarray]] = {}
+
+
+def _grasp_arrays(grasps: list[Grasp]) -> tuple[np.ndarray, np.ndarray]:
+    """(G, 4, 4) poses and (G,) pre-grasp openings of ``grasps`` (read only)."""
+    key = tuple(map(id, grasps))
+    if key not in _ARRAYS:
+        poses = np.array([g.pose for g in grasps]).reshape(-1, 4, 4)
+        openings = np.array([g.opening for g in grasps], dtype=float)
+        poses.flags.writeable = openings.flags.writeable = False
+        if len(_ARRAYS) >= 4:
+            _ARRAYS.pop(next(iter(_ARRAYS)))
+        _ARRAYS[key] = (list(grasps), poses, openings)
+    return _ARRAYS[key][1:]
+
+
 def approach_tilts(grasps: list[Grasp], rotation: np.ndarray) -> np.ndarray:
     """(G,) angle between each grasp's world approach direction and straight down."""
-    approach_z = np.array([g.pose[:3, 2] for g in grasps]) @ rotation[2]
+    approach_z = _grasp_arrays(grasps)[0][:, :3, 2] @ rotation[2]
     return np.arccos(np.clip(-approach_z, -1.0, 1.0))
 
 
@@ -83,9 +105,8 @@ def prefilter(grasps: list[Grasp], rotation: np.ndarray, position: np.ndarray,
     if not grasps:
         return np.zeros(0, dtype=bool), rejected
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
-    poses = np.array([g.pose for g in grasps])
+    poses, openings = _grasp_arrays(grasps)
     steep = approach_tilts(grasps, rotation) <= np.deg2rad(config.max_tilt_deg)
-    openings = np.array([g.opening for g in grasps])
     clear = hand_lowest_height(poses, rotation, position, openings) \
         >= config.table_clearance
     rejected["approach too flat"] = int(np.sum(~steep))
@@ -114,30 +135,44 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
     scene.set_obstacle_pose(rotation, position)
     tilts = approach_tilts(grasps, rotation)
-    seeds: list[np.ndarray] = []
     bodies = (scene.obstacle,)
-    for index in np.flatnonzero(passed):
-        grasp = grasps[index]
-        tcp_rotation, tcp = tcp_pose_for(rotation, position, grasp.pose)
-        scene.set_fingers(grasp.opening)
-        q_grasp = scene.solve_ik(tcp_rotation, tcp, rng, seeds=seeds[-1:],
-                                 restarts=config.ik_restarts)
+    indices = np.flatnonzero(passed)
+    targets = [tcp_pose_for(rotation, position, grasps[i].pose) for i in indices]
+    # All grasps' IK in one numpy batch: from HOME, then random restarts for the misses.
+    batch = scene.solve_ik_batch(np.array([r for r, _ in targets]).reshape(-1, 3, 3),
+                                 np.array([t for _, t in targets]).reshape(-1, 3), HOME,
+                                 rng, restarts=config.ik_restarts)
+    held = []
+    for index, (tcp_rotation, tcp), q_grasp in zip(indices, targets, batch):
         if q_grasp is None:
             report.rejected["IK failed"] += 1
             continue
+        scene.set_fingers(grasps[index].opening)
+        scene.set_arm(q_grasp)
         if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
             report.rejected["arm collides at the grasp"] += 1
             continue
-        seeds.append(q_grasp)
-        q_approach = _nearby(scene, tcp_rotation, tcp - config.approach_distance
-                             * tcp_rotation[:, 2], q_grasp, rng, config, bodies)
+        held.append((index, tcp_rotation, tcp, q_grasp))
+    # Approach and lift poses of the grasps left, in one batch, each from its grasp's
+    # configuration (so that the joint-space segment stays near the Cartesian one).
+    approaches = [tcp - config.approach_distance * r[:, 2] for _, r, tcp, _ in held]
+    lifts = [tcp + np.array([0, 0, config.lift_height]) for _, _, tcp, _ in held]
+    rotations = np.array([r for _, r, _, _ in held] * 2).reshape(-1, 3, 3)
+    q_seeds = np.array([q for *_, q in held] * 2).reshape(-1, 7)
+    nearby = scene.solve_ik_batch(rotations, np.array(approaches + lifts).reshape(-1, 3),
+                                  q_seeds)
+    for k, (index, tcp_rotation, tcp, q_grasp) in enumerate(held):
+        grasp = grasps[index]
+        scene.set_fingers(grasp.opening)
+        q_approach = _nearby(scene, tcp_rotation, approaches[k], q_grasp, rng, config,
+                             bodies, guess=nearby[k])
         if q_approach is None or scene.path_collision(q_approach, q_grasp, bodies, step=0.1,
                                                       table_margin=config.table_margin):
             report.rejected["approach pose unreachable"] += 1
             continue
         # Lifted, the object moves with the hand: only the table matters.
-        q_lift = _nearby(scene, tcp_rotation, tcp + np.array([0, 0, config.lift_height]),
-                         q_grasp, rng, config, ())
+        q_lift = _nearby(scene, tcp_rotation, lifts[k], q_grasp, rng, config, (),
+                         guess=nearby[len(held) + k])
         if q_lift is None:
             report.rejected["lift pose unreachable"] += 1
             continue
@@ -147,11 +182,17 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
 
 
 def _nearby(scene: Scene, rotation: np.ndarray, position: np.ndarray, q_near: np.ndarray,
-            rng: np.random.Generator, config: FeasibilityConfig, bodies: tuple
-            ) -> np.ndarray | None:
+            rng: np.random.Generator, config: FeasibilityConfig, bodies: tuple,
+            guess: np.ndarray | None = None) -> np.ndarray | None:
     """An IK solution near ``q_near`` (so that the joint-space segment between them stays
-    close to the Cartesian one), collision-free, or None."""
-    q = scene.solve_ik(rotation, position, rng, seeds=(q_near,), restarts=0)
+    close to the Cartesian one), collision-free, or None. ``guess``: a checked solution
+    (:meth:`Scene.solve_ik_batch`) tried first; PyBullet's IK from ``q_near`` when there
+    is none or it lies too far."""
+    if guess is not None and np.max(np.abs(guess - q_near)) <= config.max_joint_jump:
+        q = guess
+        scene.set_arm(q)
+    else:
+        q = scene.solve_ik(rotation, position, rng, seeds=(q_near,), restarts=0)
     if q is None or np.max(np.abs(q - q_near)) > config.max_joint_jump:
         return None
     if scene.collision(bodies, config.object_margin, config.table_margin) is not None:

@@ -148,13 +148,21 @@ def pregrasp_opening(width, margin: float = 0.02, maximum: float = 0.08):
 
 def hand_lowest_height(grasp_poses: np.ndarray, rotation: np.ndarray, position: np.ndarray,
                        opening) -> np.ndarray:
-    """(G,) lowest world height of the hand boxes for grasps on an object at (R, t), the
-    hand open to ``opening`` (a number or one per grasp)."""
+    """(G,) lowest world height of the hand model (:func:`hand_corners`) for grasps on an
+    object at (R, t), the hand open to ``opening`` (a number or one per grasp).
+
+    A TCP-frame point p lies at height w · p + o_z, w the world z axis in the TCP frame.
+    The fingers only shift with the opening (± half of it along y), so the lowest vertex
+    of each is found once for all openings: no corner set per opening."""
     openings = np.broadcast_to(np.asarray(opening, dtype=float), (len(grasp_poses),))
-    corners = np.stack([hand_corners(float(o)) for o in np.unique(openings)])
-    which = np.searchsorted(np.unique(openings), openings)
-    world_rotations = rotation[None] @ grasp_poses[:, :3, :3]
-    world_origins = grasp_poses[:, :3, 3] @ rotation.T + position
-    heights = np.einsum("gj,gcj->gc", world_rotations[:, 2, :], corners[which]) \
-        + world_origins[:, 2:3]
-    return heights.min(axis=1)
+    # w = third row of R · R_grasp; o_z the TCP origin's height.
+    up = rotation[2] @ grasp_poses[:, :3, :3]                               # (G, 3)
+    origin_z = grasp_poses[:, :3, 3] @ rotation[2] + position[2]
+    boxes = hand_corners(0.0)[:16]
+    lowest = (up @ boxes.T).min(axis=1)
+    vertices = finger_hull()[0]
+    for rotation_finger, origin in _finger_transforms(1.0):     # origin y = ± 1/2
+        fingertips = (up @ (vertices @ rotation_finger.T).T).min(axis=1)
+        lowest = np.minimum(lowest, fingertips + up[:, 1] * origin[1] * openings
+                            + up[:, 2] * origin[2])
+    return lowest + origin_z

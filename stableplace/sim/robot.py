@@ -91,6 +91,10 @@ class Limits:
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.lower, self.upper)
 
+    def sample_many(self, rng: np.random.Generator, count: int) -> np.ndarray:
+        """(count, 7) configurations drawn uniformly within the limits."""
+        return rng.uniform(self.lower, self.upper, (count, len(self.lower)))
+
 
 class Scene:
     """A World (table z = 0) with the Panda and, optionally, one object or obstacle.
@@ -144,8 +148,9 @@ class Scene:
 
     # -- kinematic state -------------------------------------------------------------
     def set_arm(self, q) -> None:
-        for joint, value in zip(ARM_JOINTS, q):
-            self.client.resetJointState(self.robot, joint, float(value), 0.0)
+        # One call for the seven joints: the planner resets the arm thousands of times.
+        self.client.resetJointStatesMultiDof(self.robot, ARM_JOINTS,
+                                             [[float(v)] for v in q], [[0.0]] * len(q))
 
     def set_fingers(self, opening: float) -> None:
         half = float(np.clip(opening / 2.0, 0.0, 0.04))
@@ -192,13 +197,55 @@ class Scene:
                     upperLimits=self._ik_upper, jointRanges=self._ik_range,
                     restPoses=list(start) + [0.04, 0.04], maxNumIterations=100,
                     residualThreshold=1e-6)[:7])
-            if np.any(q < self.limits.lower - 1e-6) or np.any(q > self.limits.upper + 1e-6):
-                continue
-            reached_rotation, reached = self.forward(q)
-            if (np.linalg.norm(reached - position) <= IK_POSITION_TOLERANCE
-                    and geodesic_distance(reached_rotation, rotation) <= IK_ANGLE_TOLERANCE):
+            if self.reaches(q, rotation, position):
                 return q
         return None
+
+    def reaches(self, q: np.ndarray, rotation: np.ndarray, position: np.ndarray) -> bool:
+        """Whether ``q`` lies within the joint limits and PyBullet's forward kinematics
+        puts the TCP within 5 mm and 5° of (rotation, position); leaves the arm at ``q``
+        when within the limits."""
+        if np.any(q < self.limits.lower - 1e-6) or np.any(q > self.limits.upper + 1e-6):
+            return False
+        reached_rotation, reached = self.forward(q)
+        return bool(np.linalg.norm(reached - position) <= IK_POSITION_TOLERANCE
+                    and geodesic_distance(reached_rotation, rotation) <= IK_ANGLE_TOLERANCE)
+
+    def solve_ik_batch(self, rotations: np.ndarray, positions: np.ndarray,
+                       seeds: np.ndarray, rng: np.random.Generator | None = None,
+                       restarts: int = 0, iterations: int = 40,
+                       restart_iterations: int = 30) -> list[np.ndarray | None]:
+        """IK for many TCP targets at once ((B, 3, 3) rotations, (B, 3) positions, world),
+        each from its own seed ((B, 7) or one (7,)), then, for those it leaves unsolved,
+        from ``restarts`` random configurations each (drawn with ``rng``): the numpy
+        damped least squares of :mod:`stableplace.sim.kinematics`, each answer checked
+        like :meth:`solve_ik`'s (:meth:`reaches`). None where none converged. Leaves the
+        arm at the last answer checked."""
+        from stableplace.sim.kinematics import panda_arm
+        rotations, positions = np.asarray(rotations, float), np.asarray(positions, float)
+        if len(rotations) == 0:
+            return []
+        chain = panda_arm(PANDA_URDF)
+        # World → base frame (upright, turned by its yaw).
+        to_base = self.base.rotation.T
+        targets = np.tile(np.eye(4), (len(rotations), 1, 1))
+        targets[:, :3, :3] = to_base @ rotations
+        targets[:, :3, 3] = (positions - self.base_position) @ to_base.T
+        seeds = np.broadcast_to(np.asarray(seeds, float), (len(rotations), 7))
+        solutions, converged = chain.solve(targets, seeds, iterations=iterations)
+        missed = np.flatnonzero(~converged)
+        if restarts > 0 and len(missed):
+            again, hit = chain.solve(np.repeat(targets[missed], restarts, axis=0),
+                                     self.limits.sample_many(rng, len(missed) * restarts),
+                                     iterations=restart_iterations)
+            again, hit = again.reshape(len(missed), restarts, 7), hit.reshape(-1, restarts)
+            for row, index in enumerate(missed):
+                if hit[row].any():
+                    solutions[index] = again[row, np.argmax(hit[row])]
+                    converged[index] = True
+        return [q if ok and self.reaches(q, rotation, position) else None
+                for q, ok, rotation, position in zip(solutions, converged, rotations,
+                                                     positions)]
 
     # -- collisions --------------------------------------------------------------------
     def set_obstacle(self, vertices) -> None:
