@@ -161,9 +161,9 @@ def rotation_errors(targets: np.ndarray, current: np.ndarray) -> np.ndarray:
     error = targets @ current.transpose(0, 2, 1)
     vee = 0.5 * np.stack([error[:, 2, 1] - error[:, 1, 2], error[:, 0, 2] - error[:, 2, 0],
                           error[:, 1, 0] - error[:, 0, 1]], axis=1)          # sin θ · axis
-    cosine = np.clip(0.5 * (np.trace(error, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
-    angle = np.arccos(cosine)
+    cosine = 0.5 * (np.trace(error, axis1=1, axis2=2) - 1.0)
     sine = np.linalg.norm(vee, axis=1)
+    angle = np.arctan2(sine, cosine)          # arccos loses the small angles
     out = vee * np.where(sine > 1e-9, angle / np.maximum(sine, 1e-12), 1.0)[:, None]
     # Near a half turn sin θ carries no axis: scipy's conversion there.
     wide = angle > 2.5
