@@ -105,24 +105,27 @@ class Chain:
         pose[:, :3, :3] = rotation @ self.tip[:3, :3]
         pose[:, :3, 3] = position + rotation @ self.tip[:3, 3]
         pose[:, 3, 3] = 1.0
-        linear = np.cross(axes_world, pose[:, None, :3, 3] - points)
+        linear = _cross(axes_world, pose[:, None, :3, 3] - points)
         jacobian = np.concatenate([linear, axes_world], axis=2).transpose(0, 2, 1)
         return pose, jacobian
 
     def solve(self, targets: np.ndarray, seeds: np.ndarray, iterations: int = 80,
               position_tolerance: float = 1e-5, angle_tolerance: float = 1e-4,
-              damping: float = 0.02, max_step: float = 0.3
+              damping: float = 0.02, max_step: float = 0.3, patience: int = 8
               ) -> tuple[np.ndarray, np.ndarray]:
         """Damped least squares from each seed towards each target pose ((B, 4, 4),
         root frame), joints clipped to their limits after every step.
 
         Returns (B, J) configurations and a (B,) mask of those that reached their target
         within ``position_tolerance`` (m) and ``angle_tolerance`` (rad); the others are
-        where the iterations stopped (a limit, a singularity, out of reach)."""
+        where the iterations stopped (a limit, a singularity, out of reach: no row goes
+        on after ``patience`` iterations without its error shrinking by 1 %)."""
         targets = np.asarray(targets, dtype=float)
         q = np.clip(np.array(seeds, dtype=float, ndmin=2), self.lower, self.upper)
         done = np.zeros(len(q), dtype=bool)
         active = np.arange(len(q))
+        best = np.full(len(q), np.inf)          # smallest error so far, per row
+        stalled = np.zeros(len(q), dtype=int)   # iterations since it last shrank by 1 %
         eye = np.eye(6) * damping ** 2
         for _ in range(iterations):
             if len(active) == 0:
@@ -133,7 +136,14 @@ class Chain:
             reached = (np.linalg.norm(error_position, axis=1) <= position_tolerance) & \
                 (np.linalg.norm(error_rotation, axis=1) <= angle_tolerance)
             done[active[reached]] = True
-            keep = ~reached
+            # Rows pinned at a joint limit or out of reach stop shrinking their error:
+            # they are dropped after ``patience`` iterations (they failed).
+            size = np.linalg.norm(error_position, axis=1) + 0.1 * np.linalg.norm(
+                error_rotation, axis=1)
+            better = size < 0.99 * best[active]
+            best[active] = np.minimum(best[active], size)
+            stalled[active] = np.where(better, 0, stalled[active] + 1)
+            keep = ~reached & (stalled[active] < patience)
             active, jacobian = active[keep], jacobian[keep]
             if len(active) == 0:
                 break
@@ -145,6 +155,13 @@ class Chain:
             scale = np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1), 1e-12))
             q[active] = np.clip(q[active] + scale[:, None] * step, self.lower, self.upper)
         return q, done
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (np.cross's checks cost more than the product here)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def _turns(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:

@@ -283,17 +283,20 @@ class Scene:
         first links of the arm. ``ignore_fingers`` leaves finger contacts with ``bodies``
         out (a closed grasp touches the object by design).
         """
-        for point in self.client.getClosestPoints(self.robot, self.world.plane, table_margin):
+        # One look-up of the client's bound call for the 14 queries (the planner checks
+        # thousands of configurations).
+        closest = self.client.getClosestPoints
+        for point in closest(self.robot, self.world.plane, table_margin):
             if point[3] in TABLE_CHECKED_LINKS:
                 return f"link {point[3]} hits the table"
         for body in bodies:
-            for point in self.client.getClosestPoints(self.robot, body, margin):
+            for point in closest(self.robot, body, margin):
                 if ignore_fingers and point[3] in FINGER_JOINTS:
                     continue
                 return f"link {point[3]} hits the object"
         for link in (HAND_LINK, *FINGER_JOINTS):
             for other in (0, 1, 2, 3):
-                if self.client.getClosestPoints(self.robot, self.robot, 0.0, link, other):
+                if closest(self.robot, self.robot, 0.0, link, other):
                     return f"hand hits arm link {other}"
         return None
 
