@@ -300,3 +300,35 @@ def test_hand_lowest_height_agrees_with_every_corner_of_the_hand_model():
              for pose, opening in zip(poses, openings)]
     assert np.allclose(hand_lowest_height(poses, rotation, position, openings), naive,
                        atol=1e-12)
+
+
+def test_points_in_frames_agree_with_a_pose_by_pose_transform(box_points):
+    from scipy.spatial.transform import Rotation
+
+    from stableplace.grasping.hand import points_in_frames
+    poses = np.tile(np.eye(4), (9, 1, 1))
+    poses[:, :3, :3] = Rotation.random(9, random_state=5).as_matrix()
+    poses[:, :3, 3] = np.random.default_rng(10).uniform(-0.05, 0.05, (9, 3))
+    naive = np.array([(box_points - pose[:3, 3]) @ pose[:3, :3] for pose in poses])
+    assert np.allclose(points_in_frames(poses, box_points), naive.transpose(2, 0, 1),
+                       atol=1e-15)
+    assert np.allclose(points_in_frames(poses, box_points, axes=(2, 0)),
+                       naive.transpose(2, 0, 1)[[2, 0]], atol=1e-15)
+
+
+def test_hand_clear_of_cloud_agrees_with_a_grasp_by_grasp_check(box_points):
+    """The chunked, per-opening batch against points_inside_hand on each grasp alone."""
+    from stableplace.grasping.hand import hand_clear_of_cloud, points_inside_hand
+    rng = np.random.default_rng(11)
+    grasps = sample_grasps(box_points, rng, GraspConfig(pairs=8, approaches=6))
+    poses = np.array([g.pose for g in grasps])
+    # Shifted and turned a little, so that some hands do hold points.
+    poses[:, :3, 3] += rng.normal(0.0, 0.01, (len(poses), 3))
+    openings = rng.choice([0.02, 0.05, 0.08], len(poses))
+    probe = box_points[:300]
+    naive = [not points_inside_hand((probe - pose[:3, 3]) @ pose[:3, :3], opening,
+                                    0.001).any()
+             for pose, opening in zip(poses, openings)]
+    found = hand_clear_of_cloud(poses, probe, openings, chunk=5)
+    assert np.array_equal(found, naive)
+    assert 0 < found.sum() < len(found)
