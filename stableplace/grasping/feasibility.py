@@ -143,6 +143,7 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
                                  np.array([t for _, t in targets]).reshape(-1, 3), HOME,
                                  rng, restarts=config.ik_restarts)
     held = []
+    seeds: list[np.ndarray] = []
     for index, (tcp_rotation, tcp), q_grasp in zip(indices, targets, batch):
         if q_grasp is None:
             report.rejected["IK failed"] += 1
@@ -150,8 +151,14 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
         scene.set_fingers(grasps[index].opening)
         scene.set_arm(q_grasp)
         if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
-            report.rejected["arm collides at the grasp"] += 1
-            continue
+            # The arm is redundant: PyBullet's IK, pulled towards its seeds' posture,
+            # often finds a configuration of the same hand pose that stays clear.
+            q_grasp = scene.solve_ik(tcp_rotation, tcp, rng, seeds=seeds[-1:], restarts=0)
+            if q_grasp is None or scene.collision(bodies, config.object_margin,
+                                                  config.table_margin) is not None:
+                report.rejected["arm collides at the grasp"] += 1
+                continue
+        seeds.append(q_grasp)
         held.append((index, tcp_rotation, tcp, q_grasp))
     # Approach and lift poses of the grasps left, in one batch, each from its grasp's
     # configuration (so that the joint-space segment stays near the Cartesian one).
@@ -187,12 +194,12 @@ def _nearby(scene: Scene, rotation: np.ndarray, position: np.ndarray, q_near: np
     """An IK solution near ``q_near`` (so that the joint-space segment between them stays
     close to the Cartesian one), collision-free, or None. ``guess``: a checked solution
     (:meth:`Scene.solve_ik_batch`) tried first; PyBullet's IK from ``q_near`` when there
-    is none or it lies too far."""
+    is none, it lies too far or it collides."""
     if guess is not None and np.max(np.abs(guess - q_near)) <= config.max_joint_jump:
-        q = guess
-        scene.set_arm(q)
-    else:
-        q = scene.solve_ik(rotation, position, rng, seeds=(q_near,), restarts=0)
+        scene.set_arm(guess)
+        if scene.collision(bodies, config.object_margin, config.table_margin) is None:
+            return guess
+    q = scene.solve_ik(rotation, position, rng, seeds=(q_near,), restarts=0)
     if q is None or np.max(np.abs(q - q_near)) > config.max_joint_jump:
         return None
     if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
