@@ -13,8 +13,8 @@ manipulation graph (feasibility of the nodes' grasps: of it, IK and PyBullet's c
 checks, with their call counts) and the path search; ``plan s`` is all of them, ``cpu s``
 the process's CPU seconds meanwhile (steadier than wall time on a busy machine). Then,
 unless ``--no-demo``, the wall time of the whole command
-``stableplace regrasp t_nut --goal flip --execute`` (observe, predict, plan, execute),
-in a fresh process. On a machine shared with other jobs the figures are upper bounds:
+``stableplace regrasp t_nut --goal flip --execute -o plan.json`` (observe, predict, plan,
+execute) in a fresh process. On a machine shared with other jobs the figures are upper bounds:
 the load (``os.getloadavg``) is printed with them.
 """
 
@@ -25,6 +25,7 @@ import contextlib
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from collections import defaultdict
 
@@ -100,12 +101,15 @@ def plan_split(obj, seed: int, source: str) -> dict:
 
 
 def demo_seconds() -> tuple[float, str]:
-    """Wall seconds of ``stableplace regrasp t_nut --goal flip --execute`` and its last
-    output line."""
-    start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-m", "stableplace", "regrasp", "t_nut",
-                           "--goal", "flip", "--execute"], capture_output=True, text=True)
-    seconds = time.perf_counter() - start
+    """Wall seconds of ``stableplace regrasp t_nut --goal flip --execute`` (its plan
+    written to a temporary file) and its last output line."""
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "stableplace", "regrasp", "t_nut",
+                               "--goal", "flip", "--execute", "-o",
+                               os.path.join(folder, "plan.json")],
+                              capture_output=True, text=True)
+        seconds = time.perf_counter() - start
     lines = (done.stdout + done.stderr).strip().splitlines()
     return seconds, (lines[-1] if lines else f"exit {done.returncode}")
 
