@@ -8,11 +8,12 @@ order (cheapest first, each stage counted in :class:`FeasibilityReport`):
 2. the model of the hand (palm and wrist boxes, the fingers' collision hulls), open to
    the grasp's width + 2 cm (:mod:`stableplace.grasping.hand`), stays above the table;
 3. inverse kinematics reaches the TCP pose within joint limits (all grasps of the pose in
-   one numpy batch, :meth:`Scene.solve_ik_batch`; PyBullet's IK with random restarts for
-   those it misses, :meth:`Scene.solve_ik`; every answer checked by PyBullet's forward
-   kinematics);
+   one numpy batch from HOME, random restarts for those it misses,
+   :meth:`Scene.solve_ik_batch`; every answer checked by PyBullet's forward kinematics);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
-   (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`);
+   (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`); where the batch's
+   answer collides, PyBullet's IK (:meth:`Scene.solve_ik`, its posture pulled towards the
+   previous solution) gets a second try;
 5. the approach pose (``approach_distance`` back along the approach) and the lift pose
    (``lift_height`` straight up) are reachable close to the grasp configuration and free of
    collisions, and the approach→grasp joint segment too.

@@ -10,8 +10,7 @@ Why: the planner's feasibility checks solve IK for hundreds of grasps per placem
 one PyBullet call after another (3 calls of 100 iterations each per try). The batch here
 solves all of a placement's grasps in one loop of numpy steps; every answer is still
 checked by PyBullet's forward kinematics before it is used
-(:meth:`stableplace.sim.robot.Scene.solve_ik_batch`), and the ones it does not solve go
-to PyBullet's IK as before.
+(:meth:`stableplace.sim.robot.Scene.solve_ik_batch`).
 """
 
 from __future__ import annotations
