@@ -140,7 +140,8 @@ def main() -> None:
               f"{s.get('type graph', 0.0):13.2f} {s.get('manipulation graph', 0.0):9.2f} "
               f"{ik:7.2f} ({ik_calls:>7}) "
               f"{s.get('collision checks', 0.0):10.2f} ({n.get('collision checks', 0):>7}) "
-              f"{s.get('path', 0.0):7.2f} {total:7.2f} {split['cpu']:6.2f} {split['candidates']:>6} "
+              f"{s.get('path', 0.0):7.2f} {total:7.2f} {split['cpu']:6.2f} "
+              f"{split['candidates']:>6} "
               f"{split['steps'] if split['steps'] is not None else split['reason']}")
     if not args.no_demo:
         seconds, last = demo_seconds()
