@@ -1,0 +1,463 @@
+"""Pivoting on the table: turning a part about one of its edges while the fingers hold it
+loosely enough that it turns between them (after Hou, Jia and Mason's pivoting with a
+two-finger gripper). Pure geometry and statics from the observed cloud; the simulated
+execution is :mod:`stableplace.regrasp.pivot_execute`.
+
+The primitive: the part rests in a placement; the hand grips it from above across a
+horizontal *closing axis* a, near the end away from a support edge parallel to a. The hand
+keeps its orientation and moves its TCP along the arc the grasp point follows when the part
+rolls about a on the table: first about that support edge (the *pivot*), up over the
+balance (the centre of mass passes over the edge), then about the next edge of the part's
+profile, and so on, down onto the target face. Relative to the hand the part turns about
+the closing axis: the pads slip in torsion. Nothing joins hand and part but the pads'
+friction; whether the part turns is a matter of the grip force (:func:`grip_force_window`).
+
+Rolling model: the part's profile is its convex hull projected onto the plane
+perpendicular to a (world). Turning by +φ about +a lowers the side t = a × z; the part
+rolls without slipping, so the contact vertex stays where it touched the table until the
+next vertex of the profile comes down, which becomes the pivot (:func:`roll_contacts`).
+Every angle at which a new vertex touches is a face of the profile lying on the table: a
+candidate target (a flip of a flat part: 180°, through its end face at 90°).
+
+Frames: object frame = the cloud's; world z up, table z = 0; poses 4×4 object → world;
+TCP poses of ``panda_grasptarget`` (z approach, y closing axis) in the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from stableplace.errors import StableplaceError
+from stableplace.geometry.rotations import pose_matrix
+from stableplace.grasping.candidates import Grasp, contact_patches
+from stableplace.grasping.hand import (
+    FINGER_LENGTH,
+    FINGER_START,
+    TCP_OFFSET,
+    hand_clear_of_cloud,
+    hand_lowest_height,
+)
+from stableplace.regrasp.support import SUPPORT_BAND
+
+UP = np.array([0.0, 0.0, 1.0])
+#: kg/m³ of the parts' assumed material (steel): the cloud gives a volume, not a mass.
+DENSITY = 7850.0
+#: m: torsional friction per newton of grip, per pad: Bullet's combined spinning friction
+#: of a pad on a part, spin_pad·μ_part + spin_part·μ_pad = 0.03·0.5 + 2e-4·2.0
+#: (:data:`stableplace.sim.robot.FINGER_SPINNING_FRICTION`).
+PAD_TORSION = 0.03 * 0.5 + 2e-4 * 2.0
+#: Pad–part lateral friction coefficient (Bullet multiplies the two: 2.0·0.5).
+PAD_FRICTION = 1.0
+#: Part–table friction coefficient (0.5·0.5).
+TABLE_FRICTION = 0.25
+
+
+class PivotError(StableplaceError):
+    """No pivot of the requested kind for this cloud and placement."""
+
+
+@dataclass(frozen=True)
+class PivotConfig:
+    #: degrees between consecutive TCP poses of the hand path
+    step_deg: float = 2.0
+    #: m from the end of the part away from the pivot to the grasp's closing line
+    end_offset: float = 0.010
+    #: m the fingertips keep above the table when the hand grips the part lying down
+    tip_clearance: float = 0.0015
+    #: m the whole hand keeps above the table along the path
+    table_margin: float = 0.001
+    #: m, half the pads' width across the part (the slab of points the fingers squeeze)
+    pad_half_width: float = 0.007
+    #: grip force chosen at this fraction of the way from the window's low end to its
+    #: high end (in log scale): below the middle, since the high end is where the turn
+    #: stalls and the low end has the part's share of weight as its only margin
+    force_fraction: float = 0.5
+    #: N, the Panda hand's continuous grip force
+    max_force: float = 70.0
+    #: N per finger while the hand turns with the part (no slip in the fingers)
+    firm_force: float = 20.0
+
+
+@dataclass(frozen=True)
+class RollContact:
+    """One pivot of a roll: the part turns about the line through ``vertex`` (object frame)
+    along the axis from cumulative angle ``start`` to ``end`` (radians); its centre of mass
+    passes over that line at ``balance`` (None when it does not within the interval)."""
+
+    vertex: np.ndarray
+    start: float
+    end: float
+    balance: float | None
+
+
+@dataclass(frozen=True)
+class PivotPlan:
+    """A planned pivot: the hand grips with ``grasp`` (object frame, in the start
+    placement) and moves its TCP through ``tcp_path`` ((K, 4, 4) world) while the part
+    turns by ``angles`` ((K,) radians, cumulative) about the world axis ``axis``,
+    rolling over ``contacts``; ``poses`` ((K, 4, 4)) are the part's planned world poses."""
+
+    axis: np.ndarray                     # (3,) world, horizontal, unit
+    angle: float                         # radians, the whole turn
+    grasp: Grasp
+    start_pose: np.ndarray               # (4, 4) object → world
+    contacts: list[RollContact]
+    angles: np.ndarray
+    poses: np.ndarray
+    tcp_path: np.ndarray
+    grip_force: float                    # N per finger
+    force_window: tuple[float, float]    # N: (holds the part, lets it turn)
+    mass: float                          # kg, estimated
+    end_pose: np.ndarray                 # (4, 4) the planned final pose
+    #: (C, 2, 3) world segment of each contact line where it lies on the table (the
+    #: cloud's points on the table at that contact's start, their extent along the axis)
+    edges: np.ndarray
+    #: (K,) radians the hand has turned about the axis at each pose, and (K,) N the grip
+    #: force there: firm while the hand turns with the part, ``grip_force`` after
+    hand_angles: np.ndarray
+    grip_forces: np.ndarray
+
+    @property
+    def pivot_edge(self) -> np.ndarray:
+        """(2, 3) world endpoints of the first pivot: the support edge on the table."""
+        return self.edges[0]
+
+    def to_dict(self) -> dict:
+        return {"axis": np.round(self.axis, 8).tolist(),
+                "angle_deg": round(float(np.rad2deg(self.angle)), 4),
+                "grasp": self.grasp.to_dict(),
+                "start_pose": np.round(self.start_pose, 8).tolist(),
+                "end_pose": np.round(self.end_pose, 8).tolist(),
+                "edges": np.round(self.edges, 8).tolist(),
+                "contacts": [{"vertex": np.round(c.vertex, 8).tolist(),
+                              "start_deg": round(float(np.rad2deg(c.start)), 4),
+                              "end_deg": round(float(np.rad2deg(c.end)), 4),
+                              "balance_deg": None if c.balance is None
+                              else round(float(np.rad2deg(c.balance)), 4)}
+                             for c in self.contacts],
+                "angles_deg": np.round(np.rad2deg(self.angles), 4).tolist(),
+                "tcp_path": np.round(self.tcp_path, 8).tolist(),
+                "grip_width": round(self.grasp.width, 6),
+                "grip_force": round(self.grip_force, 4),
+                "hand_angles_deg": np.round(np.rad2deg(self.hand_angles), 4).tolist(),
+                "grip_forces": np.round(self.grip_forces, 4).tolist(),
+                "force_window": [round(f, 4) for f in self.force_window],
+                "mass_kg": round(self.mass, 6)}
+
+
+def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """3×3 rotation by ``angle`` radians about the unit ``axis`` (Rodrigues)."""
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def profile_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, t): the unit horizontal world axis and t = a × z, the side that a turn by +φ
+    about +a lowers."""
+    axis = np.asarray(axis, dtype=float)
+    axis = axis - (axis @ UP) * UP
+    norm = np.linalg.norm(axis)
+    if norm < 1e-9:
+        raise PivotError("a pivot axis must be horizontal")
+    axis = axis / norm
+    return axis, np.cross(axis, UP)
+
+
+def roll_contacts(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
+                  axis: np.ndarray, angle: float) -> list[RollContact]:
+    """The pivots of a roll by ``angle`` (radians, > 0) about the world ``axis`` of the
+    cloud ``points`` ((N, 3), object frame) placed with ``rotation`` (object → world).
+
+    The profile is the 2-D hull of the points in the (t, z) plane (:func:`profile_frame`);
+    the first pivot is its lowest vertex farthest along t. About a pivot c, a vertex q
+    with (ds, dz) = q − c (ds ≥ 0) touches the table after a further atan2(dz, ds): the
+    first to do so is the next pivot (of several touching at once, the farthest from c).
+    ``balance``: where the centre of mass passes over the pivot's vertical.
+    """
+    a, t = profile_frame(axis)
+    rotation = np.asarray(rotation, dtype=float)
+    world = np.asarray(points, dtype=float) @ rotation.T
+    uv = np.stack([world @ t, world[:, 2]], axis=1)
+    try:
+        hull = ConvexHull(uv)
+    except (QhullError, ValueError) as error:
+        raise PivotError("the cloud's profile across the pivot axis spans no area") from error
+    profile = uv[hull.vertices]
+    com_uv = np.array([(rotation @ com) @ t, (rotation @ com)[2]])
+    low = profile[:, 1] <= profile[:, 1].min() + SUPPORT_BAND
+    current = int(np.flatnonzero(low)[np.argmax(profile[low, 0])])
+    done, contacts = 0.0, []
+    while done < angle - 1e-9:
+        # Relative to the pivot, turned by what is done so far.
+        rel = _turn_2d(profile - profile[current], done)
+        ds, dz = rel[:, 0], rel[:, 1]
+        needed = np.where((ds > 1e-7) | (dz > 1e-7), np.arctan2(dz, ds), np.inf)
+        needed[current] = np.inf
+        needed[(ds < -1e-7)] = np.inf
+        step = float(np.min(needed))
+        touching = np.flatnonzero(needed <= step + 1e-6)
+        end = min(angle, done + step)
+        com_rel = _turn_2d((com_uv - profile[current])[None], done)[0]
+        # The centre of mass is over the pivot where its turned ds crosses 0.
+        cross = done + float(np.arctan2(-com_rel[0], com_rel[1])) if com_rel[1] > 0 else None
+        balance = cross if cross is not None and done - 1e-9 <= cross <= end + 1e-9 else None
+        contacts.append(RollContact(_lift(profile[current], points, rotation, t, uv,
+                                          hull.vertices[current]), done, end, balance))
+        if not np.isfinite(step):
+            break
+        next_vertex = touching[np.argmax(np.hypot(ds[touching], dz[touching]))]
+        done, current = end, int(next_vertex)
+    return contacts
+
+
+def _turn_2d(uv: np.ndarray, angle: float) -> np.ndarray:
+    """(t, z) coordinates turned by +angle about +a: (s, z) ↦ (s cos + z sin, −s sin +
+    z cos), which lowers +t (a rotation about +y with t = x)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([uv[:, 0] * c + uv[:, 1] * s, -uv[:, 0] * s + uv[:, 1] * c], axis=1)
+
+
+def _lift(vertex_uv, points, rotation, t, uv, index) -> np.ndarray:
+    """The object-frame cloud point of a profile vertex (its position along the axis is
+    that of the point itself; the contact line runs along the axis through it)."""
+    return np.asarray(points[index], dtype=float)
+
+
+def roll_poses(start_pose: np.ndarray, contacts: list[RollContact], axis: np.ndarray,
+               angles: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) world poses of the part rolled to each cumulative angle of ``angles``
+    (sorted, radians), from ``start_pose`` (4×4) over ``contacts``: at a contact's start
+    its vertex's world point is fixed, and the part turns about the line through it."""
+    a, _ = profile_frame(axis)
+    poses = np.empty((len(angles), 4, 4))
+    pose = np.asarray(start_pose, dtype=float).copy()
+    base_angle = 0.0
+    k = 0
+    for contact in contacts:
+        pivot = pose[:3, :3] @ contact.vertex + pose[:3, 3]
+        anchor = pose.copy()
+        while k < len(angles) and angles[k] <= contact.end + 1e-12:
+            poses[k] = _turned(anchor, a, angles[k] - base_angle, pivot)
+            k += 1
+        pose = _turned(anchor, a, contact.end - base_angle, pivot)
+        base_angle = contact.end
+    while k < len(angles):                       # past the last contact: no more turn
+        poses[k] = pose
+        k += 1
+    return poses
+
+
+def _turned(pose: np.ndarray, axis: np.ndarray, angle: float, pivot: np.ndarray
+            ) -> np.ndarray:
+    """A 4×4 pose turned by ``angle`` about the world line through ``pivot`` along
+    ``axis``."""
+    rotation = axis_rotation(axis, angle)
+    out = np.eye(4)
+    out[:3, :3] = rotation @ pose[:3, :3]
+    out[:3, 3] = rotation @ (pose[:3, 3] - pivot) + pivot
+    return out
+
+
+def roll_poses_naive(start_pose, contacts, axis, angles) -> np.ndarray:
+    """Reference twin of :func:`roll_poses`: each pose rebuilt by composing one small turn
+    after another (0.05° each) about the pivot line of the contact that angle lies in."""
+    a, _ = profile_frame(axis)
+    out = []
+    for target in angles:
+        pose = np.asarray(start_pose, dtype=float).copy()
+        done = 0.0
+        for contact in contacts:
+            pivot = pose[:3, :3] @ contact.vertex + pose[:3, 3]
+            stop = min(target, contact.end)
+            while done < stop - 1e-12:
+                delta = min(np.deg2rad(0.05), stop - done)
+                pose = _turned(pose, a, delta, pivot)
+                done += delta
+            if done >= target - 1e-12:
+                break
+        out.append(pose)
+    return np.array(out)
+
+
+def mass_estimate(points: np.ndarray, density: float = DENSITY) -> float:
+    """kg: the volume of the cloud's convex hull times ``density`` (an upper bound for a
+    part with hollows)."""
+    try:
+        return float(ConvexHull(points).volume * density)
+    except (QhullError, ValueError):
+        return 0.0
+
+
+def grip_force_window(mass: float, lever: float, pad_torsion: float = PAD_TORSION,
+                      pad_friction: float = PAD_FRICTION, gravity: float = 9.81
+                      ) -> tuple[float, float]:
+    """N per finger: (low, high) grip forces between which the part turns in the fingers
+    as the hand lifts its end, yet does not slide out along the pads.
+
+    Lifting from lying down, the table's force at the pivot cannot help the turn (its
+    moment about the closing axis opposes it while the part is below atan(1/μ_table)
+    from vertical, 76°), so gravity alone turns it: its moment about the closing axis is
+    m·g·``lever`` (the horizontal distance from the grasp's axis to the centre of mass)
+    and must beat the two pads' torsional friction 2·k·F (k = ``pad_torsion``):
+    F < m·g·lever / (2k). The pads carry at most the whole weight along their faces,
+    with friction 2·μ·F: F > m·g / (2μ). Empty (low ≥ high) when lever < k/μ.
+    """
+    weight = mass * gravity
+    return weight / (2.0 * pad_friction), weight * lever / (2.0 * pad_torsion)
+
+
+def choose_force(window: tuple[float, float], config: PivotConfig) -> float:
+    """A grip force inside ``window``: ``force_fraction`` of the way up, in log scale."""
+    low, high = window
+    if not 0 < low < high:
+        raise PivotError(f"no grip force turns the part in the fingers yet holds it "
+                         f"({low:.3g} N to hold, {high:.3g} N to turn)")
+    force = float(np.exp(np.log(low) + config.force_fraction * (np.log(high) - np.log(low))))
+    return min(force, config.max_force)
+
+
+def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: np.ndarray,
+                config: PivotConfig) -> Grasp:
+    """The top-down grasp of a pivot about the world ``axis``: closing along the axis,
+    approach straight down, its closing line ``end_offset`` from the end of the part
+    opposite the pivot (the −t end), centred on the points within the pads' half width of
+    that line; the TCP as low as the fingertips' clearance allows, but not below the
+    squeezed slab's middle. Returned in the object frame of the placement (``rotation``,
+    origin ``height`` above the table)."""
+    a, t = profile_frame(axis)
+    rotation = np.asarray(rotation, dtype=float)
+    world = np.asarray(points, dtype=float) @ rotation.T + [0.0, 0.0, height]
+    s = world @ t
+    line = s.min() + config.end_offset
+    slab = world[np.abs(s - line) <= config.pad_half_width]
+    if len(slab) < 3:
+        raise PivotError("no points under the pads at the grasp")
+    along = slab @ a
+    width = float(np.ptp(along))
+    middle = 0.5 * (slab[:, 2].min() + slab[:, 2].max())
+    tip = FINGER_START + FINGER_LENGTH - TCP_OFFSET          # tips beyond the TCP
+    tcp_height = max(middle, tip + config.tip_clearance)
+    centre = line * t + 0.5 * (along.min() + along.max()) * a
+    centre[2] = tcp_height
+    tcp_world = np.eye(4)
+    tcp_world[:3, 0] = np.cross(a, -UP)
+    tcp_world[:3, 1] = a
+    tcp_world[:3, 2] = -UP
+    tcp_world[:3, 3] = centre
+    pose = np.linalg.inv(pose_matrix(rotation, [0.0, 0.0, height])) @ tcp_world
+    contacts_world = np.stack([centre + (along.min() - centre @ a) * a,
+                               centre + (along.max() - centre @ a) * a])
+    contacts_world[:, 2] = middle
+    contacts = (contacts_world - [0.0, 0.0, height]) @ rotation
+    patch = float(contact_patches(pose[None], np.asarray(points, dtype=float))[0])
+    return Grasp(-1, pose, width, contacts, patch)
+
+
+def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: float,
+               axis: np.ndarray, angle: float, xy=(0.0, 0.0),
+               config: PivotConfig | None = None) -> PivotPlan:
+    """A pivot of the part in the placement (``rotation``, ``height``; object origin at
+    ``xy``) about the world ``axis`` by ``angle`` radians.
+
+    Checks: the hand (open to the grip width) holds no cloud point and keeps
+    ``table_margin`` above the table at every pose of the path, the first pivot carries
+    the part over its balance, the grip-force window is not empty. Raises
+    :class:`PivotError` naming the first check that fails.
+    """
+    config = config or PivotConfig()
+    points = np.asarray(points, dtype=float)
+    a, t = profile_frame(axis)
+    if angle <= 0:
+        raise PivotError("a pivot turns by a positive angle")
+    grasp = pivot_grasp(points, rotation, height, a, config)
+    contacts = roll_contacts(points, com, rotation, a, angle)
+    over = [c for c in contacts if c.balance is not None]
+    if not over and contacts[-1].end < angle - 1e-9:
+        raise PivotError("the turn never carries the centre of mass over a pivot edge")
+    count = max(2, int(np.ceil(np.rad2deg(angle) / config.step_deg)) + 1)
+    angles = np.linspace(0.0, angle, count)
+    start = pose_matrix(rotation, [xy[0], xy[1], height])
+    poses = roll_poses(start, contacts, a, angles)
+    # Until the first pivot's face comes down the hand turns with the part (a firm grip);
+    # from there it turns back to its start orientation while the part rolls on, so the
+    # part turns in the fingers only where the table's force drives it (past the balance).
+    firm_until = min(angle, over[0].end if over else angle)
+    hand_angles = np.where(angles <= firm_until + 1e-9, angles,
+                           firm_until * (angle - angles) / max(angle - firm_until, 1e-9))
+    tcp_path = hand_path(start, grasp, poses, a, hand_angles)
+    in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
+    clear = hand_clear_of_cloud(in_hand, points, grasp.width + 0.004)
+    if not clear.all():
+        bad = int(np.argmin(clear))
+        raise PivotError(f"the hand runs into the part {np.rad2deg(angles[bad]):.0f}° into "
+                         "the pivot")
+    lowest = np.array([hand_lowest_height(in_hand[k:k + 1], poses[k, :3, :3], poses[k, :3, 3],
+                                          grasp.width)[0] for k in range(count)])
+    if lowest.min() < config.table_margin:
+        bad = int(np.argmin(lowest))
+        raise PivotError(f"the hand reaches the table {np.rad2deg(angles[bad]):.0f}° into "
+                         "the pivot")
+    mass = mass_estimate(points)
+    lever = float(abs((com - grasp.pose[:3, 3]) @ (np.asarray(rotation).T @ t)))
+    window = grip_force_window(mass, lever)
+    force = choose_force(window, config)
+    edges = np.array([contact_edge(points, roll_poses(start, contacts, a, [c.start])[0], c, a)
+                      for c in contacts])
+    forces = np.where(angles <= firm_until + 1e-9, config.firm_force, force)
+    return PivotPlan(a, float(angle), grasp, start, contacts, angles, poses, tcp_path, force,
+                     window, mass, poses[-1], edges, hand_angles, forces)
+
+
+def hand_path(start: np.ndarray, grasp: Grasp, poses: np.ndarray, axis: np.ndarray,
+              hand_angles: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) world TCP poses: the hand turned by ``hand_angles`` (K,) radians about
+    ``axis`` from its start pose (``start`` @ ``grasp.pose``), its closing line through
+    the middle of the contacts moving with the part's ``poses`` (K, 4, 4). The part turns
+    in the fingers about that line; the TCP keeps its offset from it in the hand."""
+    tcp_start = start @ grasp.pose
+    point = grasp.contacts.mean(axis=0)
+    offset = tcp_start[:3, 3] - (start[:3, :3] @ point + start[:3, 3])
+    path = np.empty((len(poses), 4, 4))
+    for k, (pose, turn) in enumerate(zip(poses, hand_angles)):
+        rotation = axis_rotation(axis, turn)
+        path[k] = np.eye(4)
+        path[k, :3, :3] = rotation @ tcp_start[:3, :3]
+        path[k, :3, 3] = pose[:3, :3] @ point + pose[:3, 3] + rotation @ offset
+    return path
+
+
+def contact_edge(points: np.ndarray, pose: np.ndarray, contact: RollContact,
+                 axis: np.ndarray) -> np.ndarray:
+    """(2, 3) world segment of a contact line with the part at ``pose`` (4×4): through
+    the contact vertex along ``axis``, as long as the cloud's points within the support
+    band of the line reach."""
+    world = np.asarray(points, dtype=float) @ pose[:3, :3].T + pose[:3, 3]
+    vertex = pose[:3, :3] @ contact.vertex + pose[:3, 3]
+    off = world - vertex
+    across = off - np.outer(off @ axis, axis)
+    near = np.linalg.norm(across, axis=1) <= SUPPORT_BAND
+    along = off[near] @ axis
+    return np.stack([vertex + along.min() * axis, vertex + along.max() * axis])
+
+
+def support_edge_axes(points: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(E, 3) unit horizontal world directions of the support polygon's edges of the cloud
+    placed with ``rotation``, both senses: the axes a part can pivot about from rest."""
+    world = np.asarray(points, dtype=float) @ np.asarray(rotation).T
+    low = world[world[:, 2] <= world[:, 2].min() + SUPPORT_BAND]
+    try:
+        hull = ConvexHull(low[:, :2])
+    except (QhullError, ValueError):
+        return np.zeros((0, 3))
+    axes = []
+    for i, j in hull.simplices:
+        d = low[j, :2] - low[i, :2]
+        if np.linalg.norm(d) < 1e-6:
+            continue
+        d = np.array([*d / np.linalg.norm(d), 0.0])
+        axes += [d, -d]
+    return np.array(axes)

@@ -1,0 +1,179 @@
+"""Execution of a pivot (:mod:`stableplace.regrasp.pivot`) in simulation, by the arm of an
+:class:`~stableplace.regrasp.execute.Executor`: nothing joins hand and part but the pads'
+friction (lateral and spinning, :mod:`stableplace.sim.robot`); the grip force is the
+fingers' motor force limit.
+
+The hand comes down onto the grasp from above, closes with the plan's grip force, follows
+the plan's TCP path (short joint segments between IK solutions of consecutive TCP poses,
+each seeded with the one before, tracked by position control at the Panda's joint
+torques), opens slowly and rises. Every few physics steps the run records what the part
+does: its turn about the pivot axis, whether it touches the table and the fingers, and
+whether any link of the hand touches the table.
+
+Frames: world (z up, table z = 0); poses object → world; TCP ``panda_grasptarget``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stableplace.regrasp.pivot import PivotPlan
+from stableplace.sim.rest import RestConfig, settle
+from stableplace.sim.robot import MAX_OPENING
+
+
+@dataclass(frozen=True)
+class PivotExecutionConfig:
+    cartesian_speed: float = 0.02     # m/s of the TCP along the pivot arc
+    approach_height: float = 0.05     # m above the grasp where the final descent starts
+    grip_time: float = 0.5            # s the fingers take to close before the turn
+    open_time: float = 0.6            # s to open after the turn
+    rise_height: float = 0.06         # m straight up after releasing
+    #: rad: consecutive IK solutions along the arc that differ more are another branch
+    max_joint_jump: float = 0.3
+    sample_every: int = 8             # physics steps between two records of the part
+    end_tolerance_deg: float = 10.0   # the part at rest this near the plan's end pose: done
+
+
+@dataclass
+class PivotOutcome:
+    ok: bool
+    reason: str                       # "" when ok
+    #: (K, 4) per record along the arc: planned angle (rad), turn of the part about the
+    #: axis (rad, from its start pose), part touches table (0/1), part touches a finger
+    turn: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    hand_touched_table: bool = False
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: rad: the final pose's angle from the plan's end pose, and the angle between the
+    #: rotation from start to end and the planned axis
+    end_error: float = float("nan")
+    axis_error: float = float("nan")
+    touching_fingers_at_rest: bool = False
+    sim_time: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"ok": self.ok, "reason": self.reason,
+                "hand_touched_table": self.hand_touched_table,
+                "touching_fingers_at_rest": self.touching_fingers_at_rest,
+                "end_error_deg": round(float(np.rad2deg(self.end_error)), 3),
+                "axis_error_deg": round(float(np.rad2deg(self.axis_error)), 3),
+                "table_contact_fraction": round(float(self.turn[:, 2].mean()), 4)
+                if len(self.turn) else None,
+                "final_turn_deg": round(float(np.rad2deg(self.turn[-1, 1])), 3)
+                if len(self.turn) else None,
+                "object_rotation": np.round(self.rotation, 8).tolist(),
+                "object_position": np.round(self.position, 8).tolist(),
+                "sim_time": round(self.sim_time, 3)}
+
+
+def turn_about(start: np.ndarray, now: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """(signed angle of the rotation start → now about ``axis``, radians; angle between
+    that rotation's own axis and ``axis``). ``start``, ``now``: 3×3 object → world."""
+    relative = now @ start.T
+    angle = float(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
+    own = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
+                    relative[1, 0] - relative[0, 1]])
+    if np.linalg.norm(own) < 1e-9:
+        if angle < 1e-6:
+            return 0.0, 0.0
+        # 180°: the axis is the eigenvector of eigenvalue 1 (relative + I has rank 1).
+        sym = relative + np.eye(3)
+        own = sym[:, int(np.argmax(np.linalg.norm(sym, axis=0)))]
+    own = own / np.linalg.norm(own)
+    sign = 1.0 if own @ axis >= 0 else -1.0
+    off = float(np.arccos(np.clip(abs(own @ axis), 0.0, 1.0)))
+    return sign * angle, off
+
+
+def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None = None
+                  ) -> PivotOutcome:
+    """Run ``plan`` with ``executor`` (:class:`~stableplace.regrasp.execute.Executor`; the
+    part lies at the plan's start pose, the hand anywhere clear of it)."""
+    config = config or PivotExecutionConfig()
+    scene, world = executor.scene, executor.scene.world
+    start_time = world.sim_time
+    start_rotation, _ = executor.object_pose()
+    force = float(plan.grip_forces[0])
+    tcp = plan.tcp_path
+    up = np.array([0.0, 0.0, 1.0])
+
+    def fail(reason: str) -> PivotOutcome:
+        rotation, position = executor.object_pose()
+        return PivotOutcome(False, reason, rotation=rotation, position=position,
+                            sim_time=world.sim_time - start_time)
+
+    # Down onto the grasp from above, open to the pre-grasp width.
+    executor._fingers(plan.grasp.opening, force)
+    q_grasp = scene.solve_ik(tcp[0, :3, :3], tcp[0, :3, 3], executor.rng)
+    if q_grasp is None:
+        return fail("IK failed for the pivot's grasp")
+    q_above = executor._ik_near(tcp[0, :3, :3], tcp[0, :3, 3] + config.approach_height * up,
+                                q_grasp)
+    if q_above is None:
+        return fail("IK failed above the pivot's grasp")
+    executor._transit(scene.arm(), q_above, avoid_part=True)
+    executor.move(q_grasp, duration=config.approach_height / config.cartesian_speed)
+    executor._fingers(0.0, force)
+    executor.wait(config.grip_time)
+    if not executor._held():
+        return fail("the fingers closed on nothing")
+
+    # The arc: joint segments between IK solutions of consecutive TCP poses.
+    path = [scene.arm()]
+    for pose in tcp[1:]:
+        q = executor._ik_near(pose[:3, :3], pose[:3, 3], path[-1])
+        if q is None or np.max(np.abs(q - path[-1])) > config.max_joint_jump:
+            executor._fingers(plan.grasp.opening, force)
+            return fail("IK failed along the pivot arc")
+        path.append(q)
+    records, hand_hit = [], False
+    timestep = world.physics.timestep
+    for k in range(1, len(tcp)):
+        distance = float(np.linalg.norm(tcp[k, :3, 3] - tcp[k - 1, :3, 3]))
+        steps = max(1, int(round(distance / config.cartesian_speed / timestep)))
+        q0, q1 = path[k - 1], path[k]
+        if plan.grip_forces[k] != plan.grip_forces[k - 1]:
+            executor._fingers(0.0, float(plan.grip_forces[k]))
+        for n in range(1, steps + 1):
+            executor._hold(q0 + (q1 - q0) * n / steps)
+            world.step()
+            if n % config.sample_every == 0 or n == steps:
+                hand_hit |= executor._hand_touches_table()
+                planned = plan.angles[k - 1] + (plan.angles[k] - plan.angles[k - 1]) * n / steps
+                rotation, _ = executor.object_pose()
+                turned, _ = turn_about(start_rotation, rotation, plan.axis)
+                records.append((planned, turned, float(executor._object_touches_table()),
+                                float(executor._held())))
+
+    # Let go: open slowly, rise, let the part come to rest.
+    current = scene.opening()
+    for k in range(1, 13):
+        executor._fingers(current + (MAX_OPENING - current) * k / 12,
+                          float(plan.grip_forces[-1]))
+        executor.wait(config.open_time / 12)
+        hand_hit |= executor._hand_touches_table()
+    rotation, position = scene.tcp_pose()
+    executor._cartesian(rotation, position + config.rise_height * up, scene.arm(),
+                        2 * config.cartesian_speed)
+    settle(world, executor.body, RestConfig(max_time=3.0))
+    rotation, position = executor.object_pose()
+    end = plan.end_pose[:3, :3]
+    relative = rotation @ end.T
+    end_error = float(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
+    _, axis_error = turn_about(start_rotation, rotation, plan.axis)
+    touching = executor._held()
+    turn = np.array(records)
+    reason = ""
+    if end_error > np.deg2rad(config.end_tolerance_deg):
+        reason = f"the part ended {np.rad2deg(end_error):.0f}° from the pivot's end pose"
+    elif touching:
+        reason = "the part still touches a finger after the release"
+    elif not executor._object_touches_table():
+        reason = "the part does not rest on the table"
+    elif hand_hit:
+        reason = "the hand touched the table"
+    return PivotOutcome(not reason, reason, turn, hand_hit, rotation, position, end_error,
+                        axis_error, touching, world.sim_time - start_time)
