@@ -109,7 +109,8 @@ class PivotPlan:
     poses: np.ndarray
     tcp_path: np.ndarray
     grip_force: float                    # N per finger
-    force_window: tuple[float, float]    # N: (holds the part, lets it turn)
+    #: N: (holds the part, lets it turn) in the loose part (:func:`grip_force_window`)
+    force_window: tuple[float, float]
     mass: float                          # kg, estimated
     end_pose: np.ndarray                 # (4, 4) the planned final pose
     #: (C, 2, 3) world segment of each contact line where it lies on the table (the
@@ -292,22 +293,45 @@ def mass_estimate(points: np.ndarray, density: float = DENSITY) -> float:
         return 0.0
 
 
-def grip_force_window(mass: float, lever: float, pad_torsion: float = PAD_TORSION,
-                      pad_friction: float = PAD_FRICTION, gravity: float = 9.81
-                      ) -> tuple[float, float]:
-    """N per finger: (low, high) grip forces between which the part turns in the fingers
-    as the hand lifts its end, yet does not slide out along the pads.
+def lift_force_limit(mass: float, lever: float, pad_torsion: float = PAD_TORSION,
+                     gravity: float = 9.81) -> float:
+    """N per finger: the largest grip with which gravity alone turns a part lying down in
+    the fingers of a hand that lifts its end keeping its orientation (the sketch this
+    module does *not* follow, kept for the docs' comparison).
 
-    Lifting from lying down, the table's force at the pivot cannot help the turn (its
-    moment about the closing axis opposes it while the part is below atan(1/μ_table)
-    from vertical, 76°), so gravity alone turns it: its moment about the closing axis is
-    m·g·``lever`` (the horizontal distance from the grasp's axis to the centre of mass)
-    and must beat the two pads' torsional friction 2·k·F (k = ``pad_torsion``):
-    F < m·g·lever / (2k). The pads carry at most the whole weight along their faces,
-    with friction 2·μ·F: F > m·g / (2μ). Empty (low ≥ high) when lever < k/μ.
+    Below atan(1/μ_table) from vertical (76°) the table's force at the pivot has a moment
+    about the closing axis against the turn, so gravity turns the part alone: its moment
+    m·g·``lever``·cos φ (``lever``: the horizontal distance from the closing line to the
+    centre of mass, lying down) must beat the pads' torsion 2·k·F. It vanishes towards
+    vertical: with any grip the part stalls at cos φ = 2kF / (m·g·lever) (a key gripped
+    at 0.23 N stopped at 36°, this predicts 37°).
+    """
+    return mass * gravity * lever / (2.0 * pad_torsion)
+
+
+def grip_force_window(mass: float, lever: float, reach: float,
+                      pad_torsion: float = PAD_TORSION, pad_friction: float = PAD_FRICTION,
+                      table_friction: float = TABLE_FRICTION, gravity: float = 9.81
+                      ) -> tuple[float, float]:
+    """N per finger: (low, high) grip forces for the loose part of a pivot, where the part
+    stands on the pivot edge past its balance and the hand turns back while it rolls on.
+
+    ``lever``: the distance from the closing line to that pivot edge; ``reach``: the
+    largest horizontal distance of the centre of mass from it on the way down (the
+    distance between them). Statics about the closing line and about the edge:
+
+    * turn (high): the table's friction at the edge, μ_t·N with N ≥ m·g (the weight on the
+      edge, the hand's push left out: a bound on the safe side), at ``lever`` from the
+      closing line, must beat the pads' torsion 2·k·F:  F < μ_t·m·g·lever / (2k);
+    * hold (low): the pads' friction 2·μ·F at ``lever`` from the edge must keep the part
+      from falling ahead of the hand, whose weight has at most the moment m·g·reach about
+      the edge:  F > m·g·reach / (2μ·lever).
+
+    Empty (low ≥ high) when reach ≥ μ·μ_t·lever² / k.
     """
     weight = mass * gravity
-    return weight / (2.0 * pad_friction), weight * lever / (2.0 * pad_torsion)
+    return (weight * reach / (2.0 * pad_friction * lever),
+            table_friction * weight * lever / (2.0 * pad_torsion))
 
 
 def choose_force(window: tuple[float, float], config: PivotConfig) -> float:
@@ -402,9 +426,14 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
         raise PivotError(f"the hand reaches the table {np.rad2deg(angles[bad]):.0f}° into "
                          "the pivot")
     mass = mass_estimate(points)
-    lever = float(abs((com - grasp.pose[:3, 3]) @ (np.asarray(rotation).T @ t)))
-    window = grip_force_window(mass, lever)
-    force = choose_force(window, config)
+    loose = [c for c in contacts if c.start >= firm_until - 1e-9 and c.end > c.start]
+    if loose:
+        lever = _profile_distance(grasp.contacts.mean(axis=0), loose[0].vertex, rotation, a)
+        reach = _profile_distance(com, loose[0].vertex, rotation, a)
+        window = grip_force_window(mass, lever, reach)
+        force = choose_force(window, config)
+    else:                        # the hand turns with the part all the way
+        window, force = (config.firm_force, config.firm_force), config.firm_force
     edges = np.array([contact_edge(points, roll_poses(start, contacts, a, [c.start])[0], c, a)
                       for c in contacts])
     forces = np.where(angles <= firm_until + 1e-9, config.firm_force, force)
@@ -428,6 +457,14 @@ def hand_path(start: np.ndarray, grasp: Grasp, poses: np.ndarray, axis: np.ndarr
         path[k, :3, :3] = rotation @ tcp_start[:3, :3]
         path[k, :3, 3] = pose[:3, :3] @ point + pose[:3, 3] + rotation @ offset
     return path
+
+
+def _profile_distance(p: np.ndarray, q: np.ndarray, rotation: np.ndarray,
+                      axis: np.ndarray) -> float:
+    """m: distance between two object-frame points across the world ``axis`` (the
+    distance of the lines through them along it) with the part placed with ``rotation``."""
+    d = np.asarray(rotation) @ (np.asarray(p) - np.asarray(q))
+    return float(np.linalg.norm(d - (d @ axis) * axis))
 
 
 def contact_edge(points: np.ndarray, pose: np.ndarray, contact: RollContact,
