@@ -481,20 +481,59 @@ def contact_edge(points: np.ndarray, pose: np.ndarray, contact: RollContact,
     return np.stack([vertex + along.min() * axis, vertex + along.max() * axis])
 
 
-def support_edge_axes(points: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """(E, 3) unit horizontal world directions of the support polygon's edges of the cloud
-    placed with ``rotation``, both senses: the axes a part can pivot about from rest."""
+def pivot_axes(points: np.ndarray, rotation: np.ndarray, min_length: float = 0.004,
+               merge_deg: float = 10.0) -> np.ndarray:
+    """(E, 3) distinct horizontal world axes to pivot about from the placement
+    ``rotation``: the directions of the support polygon's edges at least ``min_length``
+    long (both senses), near-parallel ones (within ``merge_deg``) merged, longest first.
+    A rounded end gives many short edges; they are no edge to stand on."""
     world = np.asarray(points, dtype=float) @ np.asarray(rotation).T
     low = world[world[:, 2] <= world[:, 2].min() + SUPPORT_BAND]
     try:
         hull = ConvexHull(low[:, :2])
     except (QhullError, ValueError):
         return np.zeros((0, 3))
-    axes = []
-    for i, j in hull.simplices:
-        d = low[j, :2] - low[i, :2]
-        if np.linalg.norm(d) < 1e-6:
+    edges = [(low[j, :2] - low[i, :2]) for i, j in hull.simplices]
+    edges = sorted((e for e in edges if np.linalg.norm(e) >= min_length),
+                   key=lambda e: -np.linalg.norm(e))
+    axes: list[np.ndarray] = []
+    for edge in edges:
+        d = np.array([*edge / np.linalg.norm(edge), 0.0])
+        # Across an edge too: a rounded end has no straight edge, the part pivots about
+        # its end point (a key with round ends, about the axis across its width).
+        for direction in (d, np.cross(UP, d)):
+            if all(abs(direction @ other) < np.cos(np.deg2rad(merge_deg)) for other in axes):
+                axes += [direction, -direction]
+    return np.array(axes).reshape(-1, 3)
+
+
+def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
+                     height: float, xy=(0.0, 0.0), max_angle: float = np.pi,
+                     min_tip_deg: float = 2.0, config: PivotConfig | None = None
+                     ) -> list[PivotPlan]:
+    """Every pivot of the placement (``rotation``, ``height``, origin at ``xy``) that
+    passes :func:`plan_pivot`'s checks: about each axis of :func:`pivot_axes`, onto each
+    face of the roll (a contact's end) up to ``max_angle`` on which the cloud rests with
+    a tipping angle of at least ``min_tip_deg`` (:func:`~stableplace.regrasp.support.
+    support_of`). Sorted by axis, then angle; no IK (the arm's reach is the executor's)."""
+    from stableplace.regrasp.support import support_of
+    plans = []
+    for axis in pivot_axes(points, rotation):
+        try:
+            contacts = roll_contacts(points, com, rotation, axis, max_angle)
+        except PivotError:
             continue
-        d = np.array([*d / np.linalg.norm(d), 0.0])
-        axes += [d, -d]
-    return np.array(axes)
+        ends = [c.end for c in contacts if c.end > np.deg2rad(5.0) and c.end > c.start]
+        # A noisy cloud's profile rolls over many short edges onto one face: of stops
+        # within 5° of each other only the last is that face.
+        ends = [e for e in ends if not any(e < f <= e + np.deg2rad(5.0) for f in ends)]
+        for end in ends:
+            turned = axis_rotation(axis, end) @ np.asarray(rotation)
+            if support_of(points, com, turned).tip_angle < np.deg2rad(min_tip_deg):
+                continue
+            try:
+                plans.append(plan_pivot(points, com, rotation, height, axis, end, xy,
+                                        config))
+            except PivotError:
+                continue
+    return plans

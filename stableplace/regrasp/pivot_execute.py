@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from stableplace.regrasp.pivot import PivotPlan
+from stableplace.regrasp.trajectory import ik_near
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.robot import MAX_OPENING
 
@@ -88,6 +89,25 @@ def turn_about(start: np.ndarray, now: np.ndarray, axis: np.ndarray) -> tuple[fl
     return sign * angle, off
 
 
+def joint_path(planning, plan: PivotPlan, rng: np.random.Generator,
+               max_jump: float = 0.3) -> list[np.ndarray] | None:
+    """Joint configurations of the plan's TCP path (kinematic, in the ``planning``
+    scene): IK of the first pose from scratch, each next one seeded with the one before;
+    None when some pose has no solution within ``max_jump`` radians of the previous (a
+    pivot's arc leaves the arm's reach or needs another IK branch midway)."""
+    tcp = plan.tcp_path
+    q = planning.solve_ik(tcp[0, :3, :3], tcp[0, :3, 3], rng)
+    if q is None:
+        return None
+    path = [q]
+    for pose in tcp[1:]:
+        q = ik_near(planning, pose[:3, :3], pose[:3, 3], path[-1])
+        if q is None or np.max(np.abs(q - path[-1])) > max_jump:
+            return None
+        path.append(q)
+    return path
+
+
 def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None = None
                   ) -> PivotOutcome:
     """Run ``plan`` with ``executor`` (:class:`~stableplace.regrasp.execute.Executor`; the
@@ -105,30 +125,21 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
         return PivotOutcome(False, reason, rotation=rotation, position=position,
                             sim_time=world.sim_time - start_time)
 
+    path = joint_path(executor.planning, plan, executor.rng, config.max_joint_jump)
+    if path is None:
+        return fail("IK failed along the pivot arc")
     # Down onto the grasp from above, open to the pre-grasp width.
     executor._fingers(plan.grasp.opening, force)
-    q_grasp = scene.solve_ik(tcp[0, :3, :3], tcp[0, :3, 3], executor.rng)
-    if q_grasp is None:
-        return fail("IK failed for the pivot's grasp")
     q_above = executor._ik_near(tcp[0, :3, :3], tcp[0, :3, 3] + config.approach_height * up,
-                                q_grasp)
+                                path[0])
     if q_above is None:
         return fail("IK failed above the pivot's grasp")
     executor._transit(scene.arm(), q_above, avoid_part=True)
-    executor.move(q_grasp, duration=config.approach_height / config.cartesian_speed)
+    executor.move(path[0], duration=config.approach_height / config.cartesian_speed)
     executor._fingers(0.0, force)
     executor.wait(config.grip_time)
     if not executor._held():
         return fail("the fingers closed on nothing")
-
-    # The arc: joint segments between IK solutions of consecutive TCP poses.
-    path = [scene.arm()]
-    for pose in tcp[1:]:
-        q = executor._ik_near(pose[:3, :3], pose[:3, 3], path[-1])
-        if q is None or np.max(np.abs(q - path[-1])) > config.max_joint_jump:
-            executor._fingers(plan.grasp.opening, force)
-            return fail("IK failed along the pivot arc")
-        path.append(q)
     records, hand_hit = [], False
     timestep = world.physics.timestep
     for k in range(1, len(tcp)):
