@@ -66,7 +66,7 @@ class PivotConfig:
     #: m from the end of the part away from the pivot to the grasp's closing line
     end_offset: float = 0.010
     #: m the fingertips keep above the table when the hand grips the part lying down
-    tip_clearance: float = 0.0015
+    tip_clearance: float = 0.003
     #: m the whole hand keeps above the table along the path
     table_margin: float = 0.001
     #: m, half the pads' width across the part (the slab of points the fingers squeeze)
@@ -174,7 +174,7 @@ def roll_contacts(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     cloud ``points`` ((N, 3), object frame) placed with ``rotation`` (object → world).
 
     The profile is the 2-D hull of the points in the (t, z) plane (:func:`profile_frame`);
-    the first pivot is its lowest vertex farthest along t. About a pivot c, a vertex q
+    the first pivot is the +t end of its underside. About a pivot c, a vertex q
     with (ds, dz) = q − c (ds ≥ 0) touches the table after a further atan2(dz, ds): the
     first to do so is the next pivot (of several touching at once, the farthest from c).
     ``balance``: where the centre of mass passes over the pivot's vertical.
@@ -189,8 +189,9 @@ def roll_contacts(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
         raise PivotError("the cloud's profile across the pivot axis spans no area") from error
     profile = uv[hull.vertices]
     com_uv = np.array([(rotation @ com) @ t, (rotation @ com)[2]])
-    low = profile[:, 1] <= profile[:, 1].min() + SUPPORT_BAND
-    current = int(np.flatnonzero(low)[np.argmax(profile[low, 0])])
+    # From the lowest vertex: turns by ~0 carry the pivot along the flat underside to its
+    # +t end (those empty contacts are dropped), so the roll starts where it really does.
+    current = int(np.argmin(profile[:, 1]))
     done, contacts = 0.0, []
     while done < angle - 1e-9:
         # Relative to the pivot, turned by what is done so far.
@@ -206,8 +207,9 @@ def roll_contacts(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
         # The centre of mass is over the pivot where its turned ds crosses 0.
         cross = done + float(np.arctan2(-com_rel[0], com_rel[1])) if com_rel[1] > 0 else None
         balance = cross if cross is not None and done - 1e-9 <= cross <= end + 1e-9 else None
-        contacts.append(RollContact(_lift(profile[current], points, rotation, t, uv,
-                                          hull.vertices[current]), done, end, balance))
+        if end > done + 1e-9 or not np.isfinite(step):
+            contacts.append(RollContact(np.asarray(points[hull.vertices[current]], dtype=float),
+                                        done, end, balance))
         if not np.isfinite(step):
             break
         next_vertex = touching[np.argmax(np.hypot(ds[touching], dz[touching]))]
@@ -220,12 +222,6 @@ def _turn_2d(uv: np.ndarray, angle: float) -> np.ndarray:
     z cos), which lowers +t (a rotation about +y with t = x)."""
     c, s = np.cos(angle), np.sin(angle)
     return np.stack([uv[:, 0] * c + uv[:, 1] * s, -uv[:, 0] * s + uv[:, 1] * c], axis=1)
-
-
-def _lift(vertex_uv, points, rotation, t, uv, index) -> np.ndarray:
-    """The object-frame cloud point of a profile vertex (its position along the axis is
-    that of the point itself; the contact line runs along the axis through it)."""
-    return np.asarray(points[index], dtype=float)
 
 
 def roll_poses(start_pose: np.ndarray, contacts: list[RollContact], axis: np.ndarray,
@@ -383,14 +379,16 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
 
 def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: float,
                axis: np.ndarray, angle: float, xy=(0.0, 0.0),
-               config: PivotConfig | None = None) -> PivotPlan:
+               config: PivotConfig | None = None, hand_turned: bool = False) -> PivotPlan:
     """A pivot of the part in the placement (``rotation``, ``height``; object origin at
     ``xy``) about the world ``axis`` by ``angle`` radians.
 
     Checks: the hand (open to the grip width) holds no cloud point and keeps
     ``table_margin`` above the table at every pose of the path, the first pivot carries
     the part over its balance, the grip-force window is not empty. Raises
-    :class:`PivotError` naming the first check that fails.
+    :class:`PivotError` naming the first check that fails. ``hand_turned``: the hand
+    turned by 180° about its approach (closing along −axis), the same grasp for the
+    fingers, another configuration for the arm's wrist.
     """
     config = config or PivotConfig()
     points = np.asarray(points, dtype=float)
@@ -398,6 +396,9 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
     if angle <= 0:
         raise PivotError("a pivot turns by a positive angle")
     grasp = pivot_grasp(points, rotation, height, a, config)
+    if hand_turned:
+        grasp = Grasp(grasp.index, grasp.pose @ np.diag([-1.0, -1.0, 1.0, 1.0]), grasp.width,
+                      grasp.contacts[::-1], grasp.patch)
     contacts = roll_contacts(points, com, rotation, a, angle)
     over = [c for c in contacts if c.balance is not None]
     if not over and contacts[-1].end < angle - 1e-9:
@@ -515,7 +516,8 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     passes :func:`plan_pivot`'s checks: about each axis of :func:`pivot_axes`, onto each
     face of the roll (a contact's end) up to ``max_angle`` on which the cloud rests with
     a tipping angle of at least ``min_tip_deg`` (:func:`~stableplace.regrasp.support.
-    support_of`). Sorted by axis, then angle; no IK (the arm's reach is the executor's)."""
+    support_of`), with the hand either way round about its approach. Sorted by axis,
+    then angle; no IK (the arm's reach is the executor's)."""
     from stableplace.regrasp.support import support_of
     plans = []
     for axis in pivot_axes(points, rotation):
@@ -531,9 +533,10 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
             turned = axis_rotation(axis, end) @ np.asarray(rotation)
             if support_of(points, com, turned).tip_angle < np.deg2rad(min_tip_deg):
                 continue
-            try:
-                plans.append(plan_pivot(points, com, rotation, height, axis, end, xy,
-                                        config))
-            except PivotError:
-                continue
+            for hand_turned in (False, True):
+                try:
+                    plans.append(plan_pivot(points, com, rotation, height, axis, end, xy,
+                                            config, hand_turned))
+                except PivotError:
+                    continue
     return plans

@@ -42,9 +42,10 @@ class PivotExecutionConfig:
 class PivotOutcome:
     ok: bool
     reason: str                       # "" when ok
-    #: (K, 4) per record along the arc: planned angle (rad), turn of the part about the
-    #: axis (rad, from its start pose), part touches table (0/1), part touches a finger
-    turn: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    #: (K, 5) per record along the arc: planned angle (rad), turn of the part about the
+    #: axis (rad, from its start pose), part touches table (0/1), part touches a finger,
+    #: hand touches table
+    turn: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
     hand_touched_table: bool = False
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -152,12 +153,13 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
             executor._hold(q0 + (q1 - q0) * n / steps)
             world.step()
             if n % config.sample_every == 0 or n == steps:
-                hand_hit |= executor._hand_touches_table()
+                hit = executor._hand_touches_table()
+                hand_hit |= hit
                 planned = plan.angles[k - 1] + (plan.angles[k] - plan.angles[k - 1]) * n / steps
                 rotation, _ = executor.object_pose()
                 turned, _ = turn_about(start_rotation, rotation, plan.axis)
                 records.append((planned, turned, float(executor._object_touches_table()),
-                                float(executor._held())))
+                                float(executor._held()), float(hit)))
 
     # Let go: open slowly, rise, let the part come to rest.
     current = scene.opening()

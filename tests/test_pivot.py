@@ -1,0 +1,196 @@
+"""Pivoting on the table: the rolling geometry against analytic answers and naive twins,
+and a key that no pick-and-place sequence flips, flipped by a pivot in PyBullet."""
+
+import numpy as np
+import pytest
+from clouds import box_cloud
+from scipy.spatial.transform import Rotation
+
+from stableplace.geometry.rotations import gravity_direction, rotation_about_z
+from stableplace.objects.catalog import make_part
+from stableplace.observation import observe
+from stableplace.regrasp.execute import Executor
+from stableplace.regrasp.graph import PlanningError
+from stableplace.regrasp.pivot import (
+    PAD_TORSION,
+    PivotError,
+    axis_rotation,
+    candidate_pivots,
+    contact_edge,
+    grip_force_window,
+    plan_pivot,
+    roll_contacts,
+    roll_poses,
+    roll_poses_naive,
+)
+from stableplace.regrasp.pivot_execute import execute_pivot, joint_path, turn_about
+from stableplace.regrasp.placements import flip_type, oracle_types
+from stableplace.regrasp.planner import RegraspPlanner
+from stableplace.regrasp.support import com_estimate, table_contact_points
+from stableplace.sim.rest import RestConfig, settle
+from stableplace.sim.robot import FINGER_JOINTS, Scene
+
+BOX = (0.075, 0.010, 0.008)
+
+
+def _box():
+    points = box_cloud(BOX, count=4000, seed=1)
+    return points, com_estimate(points)
+
+
+def test_first_pivot_of_a_box_is_its_analytic_edge():
+    points, com = _box()
+    # About +x the side t = x × z = −y goes down: the pivot is the bottom edge at y = −5 mm.
+    contacts = roll_contacts(points, com, np.eye(3), np.array([1.0, 0.0, 0.0]), np.pi / 2)
+    first = contacts[0]
+    assert first.vertex[1] == pytest.approx(-BOX[1] / 2, abs=1e-4)     # a sampled corner
+    assert first.vertex[2] == pytest.approx(-BOX[2] / 2, abs=3e-4)
+    # The next face (the 8 mm side) comes down at 90°; the centre of mass passes over the
+    # edge where the diagonal of the 10 × 8 mm section stands vertical.
+    assert contacts[-1].end == pytest.approx(np.pi / 2)
+    balance = [c.balance for c in contacts if c.balance is not None][0]
+    assert balance == pytest.approx(np.arctan2(BOX[1] / 2, BOX[2] / 2), abs=np.deg2rad(2.0))
+    edge = contact_edge(points, np.eye(4), first, np.array([1.0, 0.0, 0.0]))
+    assert np.allclose(edge[:, 1:], [[-BOX[1] / 2, -BOX[2] / 2]] * 2, atol=3e-4)
+    assert edge[0, 0] == pytest.approx(-BOX[0] / 2, abs=2e-3)
+    assert edge[1, 0] == pytest.approx(BOX[0] / 2, abs=2e-3)
+
+
+def test_arc_keeps_the_grasp_line_at_its_distance_from_the_pivot_edge():
+    points, com = _box()
+    axis = np.array([0.0, 1.0, 0.0])
+    plan = plan_pivot(points, com, np.eye(3), BOX[2] / 2, axis, np.pi)
+    first = plan.contacts[0]
+    pivot = plan.start_pose[:3, :3] @ first.vertex + plan.start_pose[:3, 3]
+    line = plan.grasp.contacts.mean(axis=0)           # the closing line the part turns about
+    inside = plan.angles <= first.end
+    world = np.einsum("kij,j->ki", plan.poses[inside, :3, :3], line) + plan.poses[inside, :3, 3]
+    offsets = world - pivot
+    distance = np.linalg.norm(offsets - np.outer(offsets @ axis, axis), axis=1)
+    assert np.ptp(distance) < 1e-9
+    assert distance[0] > 0.055                        # gripped near the far end of 75 mm
+    # The TCP keeps its offset from that line in the hand: the hand turns about it.
+    tcp = plan.tcp_path[:, :3, 3]
+    for k in np.flatnonzero(inside):
+        line_world = plan.poses[k, :3, :3] @ line + plan.poses[k, :3, 3]
+        expected = axis_rotation(axis, plan.hand_angles[k]) @ (tcp[0] - world[0])
+        assert np.allclose(tcp[k] - line_world, expected, atol=1e-9)
+    # Flipped: the part ends turned by 180° about the axis, lying on its other face.
+    assert gravity_direction(plan.end_pose[:3, :3]) @ [0, 0, 1.0] == pytest.approx(1.0)
+
+
+def test_roll_poses_agree_with_their_naive_twin():
+    points, com = _box()
+    axis = np.array([0.6, 0.8, 0.0])
+    rotation = Rotation.from_euler("z", 53, degrees=True).as_matrix()
+    contacts = roll_contacts(points, com, rotation, axis, np.pi)
+    angles = np.linspace(0.0, np.pi, 19)
+    start = np.eye(4)
+    start[:3, :3] = rotation
+    fast = roll_poses(start, contacts, axis, angles)
+    slow = roll_poses_naive(start, contacts, axis, angles)
+    assert np.allclose(fast, slow, atol=1e-6)
+    # Each pose rests on the table: its lowest point at the start's lowest level.
+    lowest = [np.min(points @ p[:3, :3].T + p[:3, 3], axis=0)[2] for p in fast]
+    assert np.allclose(lowest, lowest[0], atol=1e-6)
+
+
+def test_turn_about_agrees_with_scipy():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        start = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(-np.pi + 0.01, np.pi - 0.01)
+        now = axis_rotation(axis, angle) @ start
+        turned, off = turn_about(start, now, axis)
+        rotvec = Rotation.from_matrix(now @ start.T).as_rotvec()
+        assert turned == pytest.approx(np.linalg.norm(rotvec) * np.sign(rotvec @ axis))
+        assert off == pytest.approx(0.0, abs=1e-6)
+
+
+def test_grip_force_window_formula():
+    low, high = grip_force_window(mass=0.04, lever=0.06, reach=0.035)
+    weight = 0.04 * 9.81
+    assert low == pytest.approx(weight * 0.035 / (2 * 1.0 * 0.06))
+    assert high == pytest.approx(0.25 * weight * 0.06 / (2 * PAD_TORSION))
+    # Too short a lever for the pads' torsion: the window closes.
+    low, high = grip_force_window(mass=0.04, lever=0.01, reach=0.035)
+    assert low > high
+
+
+def test_plan_pivot_refuses_a_vertical_axis():
+    points, com = _box()
+    with pytest.raises(PivotError, match="horizontal"):
+        plan_pivot(points, com, np.eye(3), BOX[2] / 2, np.array([0.0, 0.0, 1.0]), np.pi)
+
+
+@pytest.fixture(scope="module")
+def key():
+    """A test key observed lying flat, yawed so that its length runs along world y (the
+    pivot axis across its width then lies along x, where the arm reaches the arc)."""
+    obj = make_part("key", 0, "test")
+    cloud, pose = observe(obj, seed=0)
+    points = pose.to_local(cloud.points)
+    points = np.vstack([points, table_contact_points(points, gravity_direction(pose.rotation))])
+    world = points @ pose.rotation.T
+    low = world[world[:, 2] <= world[:, 2].min() + 1e-3]
+    direction = np.linalg.svd(low[:, :2] - low[:, :2].mean(axis=0))[2][0]
+    yaw = rotation_about_z(np.pi / 2 - np.arctan2(direction[1], direction[0]))
+    return obj, points, yaw @ pose.rotation, float(pose.translation[2])
+
+
+def test_pick_and_place_cannot_flip_the_key(key):
+    obj, points, rotation, height = key
+    types = oracle_types(obj)
+    planner = RegraspPlanner(points, types, np.random.default_rng(0))
+    try:
+        goal = flip_type(types, rotation).id
+        with pytest.raises(PlanningError):
+            planner.plan(rotation, np.array([0.0, 0.0, height]), goal)
+    finally:
+        planner.close()
+
+
+def test_a_pivot_flips_the_key_in_pybullet(key):
+    obj, points, rotation, height = key
+    com = com_estimate(points)
+    types = oracle_types(obj)
+    goal = flip_type(types, rotation)
+    with Scene() as scene, Scene() as planning:
+        rng = np.random.default_rng(0)
+        flips = [p for p in candidate_pivots(points, com, rotation, height)
+                 if goal.angle_to(gravity_direction(p.end_pose[:3, :3])) < np.deg2rad(10)]
+        plans = [p for p in flips if joint_path(planning, p, rng) is not None]
+        assert plans, "no reachable pivot onto the flipped face"
+        plan = plans[0]
+        low, high = plan.force_window
+        assert low < plan.grip_force < high
+        body = scene.world.add_object(obj, collision="pieces")
+        scene.world.set_pose(body, rotation, [0.0, 0.0, height])
+        settle(scene.world, body, RestConfig(max_time=1.0))
+        executor = Executor(scene, body, planning, points=points, rng=rng)
+        start, _ = executor.object_pose()
+        outcome = execute_pivot(executor, plan)
+        final, _ = executor.object_pose()
+        assert outcome.ok, outcome.reason
+        # Turned by ~180° about an axis parallel to the closing axis (the pivot axis).
+        turned, off = turn_about(start, final, plan.axis)
+        assert abs(abs(turned) - np.pi) < np.deg2rad(8)
+        assert outcome.axis_error < np.deg2rad(8)
+        # The part followed the plan's turn and kept its edge on the table throughout.
+        # Where the pads slip (the loose part) the edge never leaves the table; in the firm
+        # part the cloud's profile is a little off the mesh's and the end lifts off for a
+        # while before the balance (measured: 78 of 588 records, 64°-86°).
+        record = outcome.turn
+        loose = record[:, 0] > plan.angles[np.argmax(plan.grip_forces < plan.grip_forces[0])]
+        assert record[loose, 2].all(), "the part left the table while turning in the fingers"
+        assert record[:, 2].mean() > 0.8
+        assert record[:, 3].all(), "the part left the fingers during the pivot"
+        lag = np.abs(np.unwrap(record[:, 1]) - record[:, 0])
+        assert lag.max() < np.deg2rad(15)
+        # It rests on its other face, clear of the fingers; the hand never hit the table.
+        assert goal.angle_to(gravity_direction(final)) < np.deg2rad(5)
+        assert not any(point[4] in FINGER_JOINTS for point in
+                       scene.client.getContactPoints(body.uid, scene.robot))
+        assert not outcome.hand_touched_table
