@@ -4,13 +4,25 @@ two-finger gripper). Pure geometry and statics from the observed cloud; the simu
 execution is :mod:`stableplace.regrasp.pivot_execute`.
 
 The primitive: the part rests in a placement; the hand grips it from above across a
-horizontal *closing axis* a, near the end away from a support edge parallel to a. The hand
-keeps its orientation and moves its TCP along the arc the grasp point follows when the part
-rolls about a on the table: first about that support edge (the *pivot*), up over the
-balance (the centre of mass passes over the edge), then about the next edge of the part's
-profile, and so on, down onto the target face. Relative to the hand the part turns about
-the closing axis: the pads slip in torsion. Nothing joins hand and part but the pads'
-friction; whether the part turns is a matter of the grip force (:func:`grip_force_window`).
+horizontal *closing axis* a, near the end away from a support edge parallel to a. Its TCP
+then follows the arc the grasp line follows when the part rolls about a on the table:
+first about that support edge (the *pivot*), up over the balance (the centre of mass
+passes over the edge), then about the next edges of the part's profile, down onto the
+target face. Two parts (:func:`plan_pivot`):
+
+* *firm*: up to the face where the part first goes over its balance (a flat part: onto its
+  end), the hand grips firmly and turns with the part (its approach tilts by the same
+  angle about a);
+* *loose*: the grip drops into :func:`grip_force_window` and the hand turns back to its
+  start orientation while the part rolls on: the part turns in the fingers (the pads slip
+  in torsion), driven by the table's force at the edge.
+
+Why not the hand keeping its orientation throughout: lifting a part from lying down, the
+table's force at the edge has a moment about the closing axis *against* the turn while
+the part is more than atan(μ_table) from vertical (μ_table = 0.25 here: below 76°), so
+gravity alone must turn the part in the fingers, and its moment vanishes towards
+vertical (:func:`lift_force_limit`): the part stalls. Nothing joins hand and part but the
+pads' friction; whether the part turns is a matter of the grip force.
 
 Rolling model: the part's profile is its convex hull projected onto the plane
 perpendicular to a (world). Turning by +φ about +a lowers the side t = a × z; the part
