@@ -6,6 +6,7 @@ import pytest
 from clouds import box_cloud
 from scipy.spatial.transform import Rotation
 
+from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import gravity_direction, rotation_about_z
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
@@ -27,6 +28,7 @@ from stableplace.regrasp.pivot_execute import execute_pivot, joint_path, turn_ab
 from stableplace.regrasp.placements import flip_type, oracle_types
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.support import com_estimate, table_contact_points
+from stableplace.regrasp.task import run_regrasp
 from stableplace.sim.rest import RestConfig, settle
 from stableplace.sim.robot import FINGER_JOINTS, Scene
 
@@ -165,7 +167,7 @@ def test_a_pivot_flips_the_key_in_pybullet(key):
         assert plans, "no reachable pivot onto the flipped face"
         plan = plans[0]
         low, high = plan.force_window
-        assert low < plan.grip_force < high
+        assert low * (1 - 1e-9) <= plan.grip_force < high
         body = scene.world.add_object(obj, collision="pieces")
         scene.world.set_pose(body, rotation, [0.0, 0.0, height])
         settle(scene.world, body, RestConfig(max_time=1.0))
@@ -185,7 +187,7 @@ def test_a_pivot_flips_the_key_in_pybullet(key):
         record = outcome.turn
         loose = record[:, 0] > plan.angles[np.argmax(plan.grip_forces < plan.grip_forces[0])]
         assert record[loose, 2].all(), "the part left the table while turning in the fingers"
-        assert record[:, 2].mean() > 0.8
+        assert record[:, 2].mean() > 0.9
         assert record[:, 3].all(), "the part left the fingers during the pivot"
         lag = np.abs(np.unwrap(record[:, 1]) - record[:, 0])
         assert lag.max() < np.deg2rad(15)
@@ -194,3 +196,18 @@ def test_a_pivot_flips_the_key_in_pybullet(key):
         assert not any(point[4] in FINGER_JOINTS for point in
                        scene.client.getContactPoints(body.uid, scene.robot))
         assert not outcome.hand_touched_table
+
+
+def test_regrasp_plans_and_runs_a_pivot_where_pick_and_place_has_none(key):
+    obj, points, rotation, height = key
+    result = run_regrasp(obj, points, oracle_types(obj),
+                         Pose(rotation, np.array([0.0, 0.0, height])), "flip",
+                         np.random.default_rng(0), execute=True, trajectories=False)
+    # The pivot alone: no pick-and-place step planned or run.
+    assert result["plan"]["steps"] == [] and result["executed"] == []
+    pivot = result["plan"]["pivot"]
+    assert pivot is not None and result["one_step"]["possible"] is False
+    assert len(pivot["joint_path"]) == len(pivot["tcp_path"])
+    assert result["pivot_outcome"]["ok"], result["pivot_outcome"]["reason"]
+    assert result["success"], result["reason"]
+    assert result["final"]["angle_to_goal_deg"] < 15.0

@@ -84,9 +84,11 @@ class PivotConfig:
     #: m, half the pads' width across the part (the slab of points the fingers squeeze)
     pad_half_width: float = 0.007
     #: grip force chosen at this fraction of the way from the window's low end to its
-    #: high end (in log scale): below the middle, since the high end is where the turn
-    #: stalls and the low end has the part's share of weight as its only margin
-    force_fraction: float = 0.5
+    #: high end (log scale). At the low end: measured, the turn stalls well below the
+    #: high end on a flanged block bearing (0.6 N turns it, 0.9 N does not, the window
+    #: says 1.9 N), and a grip below the low end only lets the part fall onto its target
+    #: face a little early
+    force_fraction: float = 0.0
     #: N, the Panda hand's continuous grip force
     max_force: float = 70.0
     #: N per finger while the hand turns with the part (no slip in the fingers)
@@ -345,7 +347,7 @@ def grip_force_window(mass: float, lever: float, reach: float,
 def choose_force(window: tuple[float, float], config: PivotConfig) -> float:
     """A grip force inside ``window``: ``force_fraction`` of the way up, in log scale."""
     low, high = window
-    if not 0 < low < high:
+    if not 0 < low <= high:
         raise PivotError(f"no grip force turns the part in the fingers yet holds it "
                          f"({low:.3g} N to hold, {high:.3g} N to turn)")
     force = float(np.exp(np.log(low) + config.force_fraction * (np.log(high) - np.log(low))))

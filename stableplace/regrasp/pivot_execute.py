@@ -36,6 +36,8 @@ class PivotExecutionConfig:
     max_joint_jump: float = 0.3
     sample_every: int = 8             # physics steps between two records of the part
     end_tolerance_deg: float = 10.0   # the part at rest this near the plan's end pose: done
+    press_step: float = 5e-4          # m lower per waypoint while the firm part is off the table
+    max_press: float = 2e-3           # m, at most
 
 
 @dataclass
@@ -143,10 +145,27 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
         return fail("the fingers closed on nothing")
     records, hand_hit = [], False
     timestep = world.physics.timestep
+    firm = plan.grip_forces == plan.grip_forces[0]
+    firm_end = int(np.flatnonzero(firm)[-1])
+    # Where the cloud's profile is a little off the part's, the firm grip lifts the
+    # pivot end off the table (a cloud 1 mm longer than the part lifts it by up to 1 mm
+    # at 90°). A wrist sensor feels the weight come off the edge: while it is off, the
+    # rest of the path is lowered by a little more (``press_step``, up to
+    # ``max_press``), and in the loose part that offset is taken back gradually.
+    press, q_prev = 0.0, path[0]
     for k in range(1, len(tcp)):
         distance = float(np.linalg.norm(tcp[k, :3, 3] - tcp[k - 1, :3, 3]))
         steps = max(1, int(round(distance / config.cartesian_speed / timestep)))
-        q0, q1 = path[k - 1], path[k]
+        if k <= firm_end and not executor._object_touches_table():
+            press = min(config.max_press, press + config.press_step)
+        elif k > firm_end:
+            press *= max(0.0, (len(tcp) - 1 - k)) / max(1, len(tcp) - k)
+        q0, q1 = q_prev, path[k]
+        if press > 0:
+            lowered = executor._ik_near(tcp[k, :3, :3], tcp[k, :3, 3] - press * up, q_prev)
+            if lowered is not None and np.max(np.abs(lowered - q_prev)) <= config.max_joint_jump:
+                q1 = lowered
+        q_prev = q1
         if plan.grip_forces[k] != plan.grip_forces[k - 1]:
             executor._fingers(0.0, float(plan.grip_forces[k]))
         for n in range(1, steps + 1):

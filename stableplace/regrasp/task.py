@@ -26,6 +26,8 @@ from stableplace.regrasp.placements import (
     predicted_types,
     snap_to_faces,
 )
+from stableplace.regrasp.pivot_execute import execute_pivot
+from stableplace.regrasp.pivot_plan import plan_with_pivot
 from stableplace.regrasp.plan_file import phase_dict, robot_dict
 from stableplace.regrasp.planner import (
     PIECE_TOLERANCE,
@@ -112,6 +114,9 @@ class RegraspConfig:
     #: When no plan through placements reaches the goal type, plan tilted releases into
     #: it as well (:mod:`stableplace.regrasp.tilts`; off: ``PlannerConfig.tilts`` None).
     tilted_releases: bool = True
+    #: Where no pick-and-place sequence reaches the goal type, plan a pivot on the table
+    #: first (:mod:`stableplace.regrasp.pivot_plan`).
+    pivots: bool = True
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
@@ -288,14 +293,20 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
     result["initial"] = _pose_dict(rotation_in, position_in, planner, goal_id)
     try:
         start = time.perf_counter()
+        pivot = None
         try:
             plan = planner.plan(rotation_in, position_in, goal_id)
         except PlanningError as error:
-            result.update(plan=None, one_step=None, success=False, reason=str(error))
-            return result
+            pivot = _pivot_first(planner, rotation_in, position_in, goal_id, rng, config,
+                                 error)
+            if pivot is None:
+                result.update(plan=None, one_step=None, success=False, reason=str(error))
+                return result
+            plan = pivot.then
         finally:
             result["timings"]["plan"] = round(time.perf_counter() - start, 3)
         result["plan"] = plan.to_dict()
+        result["plan"]["pivot"] = None if pivot is None else pivot.to_dict()
         result["one_step"] = plan.one_step
         result["reason"] = ""
         if trajectories:
@@ -305,11 +316,25 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         if execute and not (only_constrained and plan.one_step["possible"]):
             start = time.perf_counter()
             _execute(obj, planner, plan, rotation_in, position_in, goal_id, result, gui,
-                     config, mesh_pose)
+                     config, mesh_pose, pivot=None if pivot is None else pivot.pivot)
             result["timings"]["execute"] = round(time.perf_counter() - start, 3)
         return result
     finally:
         planner.close()
+
+
+def _pivot_first(planner: RegraspPlanner, rotation, position, goal: int,
+                 rng: np.random.Generator, config: RegraspConfig, error: PlanningError):
+    """A pivot-first plan (:mod:`stableplace.regrasp.pivot_plan`) where pick-and-place
+    has none, or None (pivots off, or none leads to the goal)."""
+    if not config.pivots:
+        return None
+    try:
+        pivot = plan_with_pivot(planner, rotation, position, goal, rng)
+    except PlanningError:
+        return None
+    pivot.then.one_step = {"possible": False, "reason": str(error)}
+    return pivot
 
 
 def _add_phases(plan_data: dict, planner: RegraspPlanner, plan, rng: np.random.Generator,
@@ -334,6 +359,19 @@ def _add_phases(plan_data: dict, planner: RegraspPlanner, plan, rng: np.random.G
         step["collision_free"] = not collisions
 
 
+def _execute_pivot(executor: Executor, pivot, steps: list, result: dict,
+                   config: RegraspConfig) -> list:
+    """Run the plan's pivot first (:mod:`stableplace.regrasp.pivot_execute`); its outcome
+    goes into ``result["pivot_outcome"]``. The steps after it, or none (replanned from
+    where the part lies) when it left the part off its planned end pose."""
+    outcome = execute_pivot(executor, pivot)
+    result["pivot_outcome"] = outcome.to_dict()
+    end = pivot.end_pose
+    near = (np.linalg.norm(outcome.position - end[:3, 3]) <= config.node_distance
+            and outcome.end_error <= np.deg2rad(config.node_angle_deg))
+    return steps if near else []
+
+
 def _at_node(outcome, node, config: RegraspConfig) -> bool:
     """Whether a placed object rests at its planned node, within the tolerances."""
     return bool(not outcome.tipped
@@ -343,7 +381,8 @@ def _at_node(outcome, node, config: RegraspConfig) -> bool:
 
 
 def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, result: dict,
-             gui: bool, config: RegraspConfig, mesh_pose: Pose | None = None) -> None:
+             gui: bool, config: RegraspConfig, mesh_pose: Pose | None = None,
+             pivot=None) -> None:
     if obj is None:
         raise StableplaceError("--execute needs the object's mesh to simulate")
     executed = []
@@ -360,6 +399,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                             object_frame=None if mesh_pose is None else mesh_pose.matrix)
         reason = ""
         steps = list(plan.steps)
+        if pivot is not None:
+            steps = _execute_pivot(executor, pivot, steps, result, config)
         tips: dict[int, int] = {}         # placement type → times the part tipped out of it
         falls: dict[int, int] = {}        # tilted release → times it fell elsewhere
         for index in range(config.max_executed_steps):

@@ -1,0 +1,78 @@
+"""Pivots in regrasp planning: where no pick-and-place sequence reaches the goal type, a
+pivot on the table (:mod:`stableplace.regrasp.pivot`) from the part's current pose, onto
+the goal type or onto a placement from which pick-and-place reaches it.
+
+Cost: a pivot counts as one step, like a pick-and-place; of the reachable pivots, one
+that lands in the goal type is taken first (one step), else the first whose end pose the
+planner links to the goal (1 + its steps; at most ``max_followups`` are tried, each a
+full :meth:`~stableplace.regrasp.planner.RegraspPlanner.plan`).
+
+Frames: world = table (z up, z = 0); object poses object frame → world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stableplace.regrasp.graph import PlanningError
+from stableplace.regrasp.pivot import PivotConfig, PivotPlan, candidate_pivots
+from stableplace.regrasp.pivot_execute import joint_path
+from stableplace.regrasp.planner import Plan, RegraspPlanner
+
+
+@dataclass
+class PivotFirst:
+    """A pivot, its joint path (the planning scene's IK along its TCP path), and the
+    pick-and-place plan from where it leaves the part (no steps when it lands in the goal
+    type)."""
+
+    pivot: PivotPlan
+    joint_path: list
+    then: Plan
+
+    @property
+    def steps(self) -> int:
+        return 1 + len(self.then.steps)
+
+    def to_dict(self) -> dict:
+        return {**self.pivot.to_dict(),
+                "joint_path": np.round(np.array(self.joint_path), 6).tolist(),
+                "end_type": self.then.type_sequence[0] if self.then.type_sequence else None}
+
+
+def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndarray,
+                    goal_type: int, rng: np.random.Generator,
+                    config: PivotConfig | None = None, max_followups: int = 4) -> PivotFirst:
+    """The cheapest pivot-first plan from the part at (``rotation``, ``position``) to
+    ``goal_type`` (see the module's docstring); raises :class:`PlanningError` when no
+    pivot of the cloud is reachable or none leads to the goal."""
+    rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+    candidates = candidate_pivots(planner.points, planner.com, rotation, float(position[2]),
+                                  xy=position[:2], config=config)
+    reachable = []
+    for pivot in candidates:
+        path = joint_path(planner.scene, pivot, rng)
+        if path is not None:
+            reachable.append((pivot, path))
+    if not reachable:
+        raise PlanningError(f"no pivot: {len(candidates)} candidate pivots of the cloud, "
+                            "none within the arm's reach along its arc")
+    for pivot, path in reachable:
+        if planner.in_type(pivot.end_pose[:3, :3], goal_type):
+            done = Plan(goal_type, [], {"possible": False, "reason": "a pivot"},
+                        [goal_type])
+            return PivotFirst(pivot, path, done)
+    last = None
+    for pivot, path in reachable[:max_followups]:
+        end = pivot.end_pose
+        try:
+            then = planner.plan(end[:3, :3], end[:3, 3], goal_type)
+        except PlanningError as error:
+            last = error
+            continue
+        return PivotFirst(pivot, path, then)
+    raise PlanningError(f"no pivot leads to goal type {goal_type}: {len(reachable)} "
+                        f"reachable pivots, none into it, none to a placement linked to it"
+                        + (f" ({last})" if last else ""))
