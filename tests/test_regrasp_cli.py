@@ -146,11 +146,14 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
                 "unchecked_transits": 1},
                {"success": False, "ended_by_tip": True, "steps": 6, "time": 1.0,
                 "reason": "tipped", "unchecked_transits": 2},
+               {"success": True, "ended_by_tip": False, "pivoted": True, "steps": 0,
+                "time": 1.0, "reason": ""},
                {"success": None, "steps": 0, "reason": "every draw was solvable in one step"}]
     summary = summarize(records)
     assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"],
             summary["successes_by_tilted_release"],
-            summary["successes_by_dropped_release"]) == (5, 4, 1, 2, 1)
+            summary["successes_by_dropped_release"],
+            summary["successes_with_pivot"]) == (6, 5, 1, 2, 1, 1)
     assert summary["unchecked_transits"] == 3
 
 

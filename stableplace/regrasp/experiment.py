@@ -102,6 +102,8 @@ def task_outcome(result: dict) -> dict:
                 tilted_release=last is not None and last["place"]["tilt_deg"] > 0,
                 # ... let go above the table (regrasp.tilts drop_heights)
                 dropped_release=last is not None and last["place"]["drop_m"] > 0,
+                # the plan began with a pivot on the table (regrasp.pivot_plan)
+                pivoted=bool((result.get("plan") or {}).get("pivot")),
                 # transits that found no checked way and went via HOME blind
                 unchecked_transits=sum(e["outcome"]["unchecked_transits"] for e in executed),
                 planned_steps=len(result["plan"]["steps"]) if result.get("plan") else None,
@@ -115,6 +117,7 @@ def summarize(records: list[dict]) -> dict:
             "successes_ended_by_tip": sum(bool(r.get("ended_by_tip")) for r in done),
             "successes_by_tilted_release": sum(bool(r.get("tilted_release")) for r in done),
             "successes_by_dropped_release": sum(bool(r.get("dropped_release")) for r in done),
+            "successes_with_pivot": sum(bool(r.get("pivoted")) for r in done),
             "unchecked_transits": sum(r.get("unchecked_transits", 0) for r in counted),
             "success_rate": round(len(done) / len(counted), 4) if counted else None,
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
