@@ -97,18 +97,21 @@ def test_roll_poses_agree_with_their_naive_twin():
     assert np.allclose(lowest, lowest[0], atol=1e-6)
 
 
-def test_turn_about_agrees_with_scipy():
+def test_turn_about_reads_back_the_turn_and_its_axis():
     rng = np.random.default_rng(3)
     for _ in range(20):
         start = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         angle = rng.uniform(-np.pi + 0.01, np.pi - 0.01)
-        now = axis_rotation(axis, angle) @ start
-        turned, off = turn_about(start, now, axis)
-        rotvec = Rotation.from_matrix(now @ start.T).as_rotvec()
-        assert turned == pytest.approx(np.linalg.norm(rotvec) * np.sign(rotvec @ axis))
+        turned, off = turn_about(start, axis_rotation(axis, angle) @ start, axis)
+        assert turned == pytest.approx(angle)
         assert off == pytest.approx(0.0, abs=1e-6)
+        # About a perpendicular axis: the turn's own axis is 90° off.
+        other = np.cross(axis, rng.normal(size=3))
+        other /= np.linalg.norm(other)
+        assert turn_about(start, axis_rotation(other, angle) @ start, axis)[1] == \
+            pytest.approx(np.pi / 2, abs=1e-6)
 
 
 def test_grip_force_window_formula():

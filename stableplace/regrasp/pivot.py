@@ -18,8 +18,8 @@ target face. Two parts (:func:`plan_pivot`):
   in torsion), driven by the table's force at the edge.
 
 Why not the hand keeping its orientation throughout: lifting a part from lying down, the
-table's force at the edge has a moment about the closing axis *against* the turn while
-the part is more than atan(μ_table) from vertical (μ_table = 0.25 here: below 76°), so
+table's force at the edge has a moment about the closing axis *against* the turn until
+the part has turned by atan(1/μ_table) (μ_table = 0.25 here: 76°), so
 gravity alone must turn the part in the fingers, and its moment vanishes towards
 vertical (:func:`lift_force_limit`): the part stalls. Nothing joins hand and part but the
 pads' friction; whether the part turns is a matter of the grip force.
@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial.transform import Rotation
 
 from stableplace.errors import StableplaceError
 from stableplace.geometry.rotations import pose_matrix
@@ -164,10 +165,9 @@ class PivotPlan:
 
 
 def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """3×3 rotation by ``angle`` radians about the unit ``axis`` (Rodrigues)."""
-    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    """3×3 rotation by ``angle`` radians about ``axis`` (normalised here)."""
+    axis = np.asarray(axis, dtype=float)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
 def profile_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -331,8 +331,10 @@ def grip_force_window(mass: float, lever: float, reach: float,
     distance between them). Statics about the closing line and about the edge:
 
     * turn (high): the table's friction at the edge, μ_t·N with N ≥ m·g (the weight on the
-      edge, the hand's push left out: a bound on the safe side), at ``lever`` from the
-      closing line, must beat the pads' torsion 2·k·F:  F < μ_t·m·g·lever / (2k);
+      edge; the hand's push through the pads, which adds up to μ_t·2·μ·F, left out), at
+      ``lever`` from the closing line, must beat the pads' torsion 2·k·F:
+      F < μ_t·m·g·lever / (2k). Measured, it is no sure bound either way (a key turns up
+      to 3× above it, a flanged block bearing stalls at half of it): grip near ``low``;
     * hold (low): the pads' friction 2·μ·F at ``lever`` from the edge must keep the part
       from falling ahead of the hand, whose weight has at most the moment m·g·reach about
       the edge:  F > m·g·reach / (2μ·lever).

@@ -3,10 +3,13 @@
 friction (lateral and spinning, :mod:`stableplace.sim.robot`); the grip force is the
 fingers' motor force limit.
 
-The hand comes down onto the grasp from above, closes with the plan's grip force, follows
-the plan's TCP path (short joint segments between IK solutions of consecutive TCP poses,
-each seeded with the one before, tracked by position control at the Panda's joint
-torques), opens slowly and rises. Every few physics steps the run records what the part
+The hand comes down onto the grasp from above, closes with the plan's first (firm) grip
+force, follows the plan's TCP path (short joint segments between IK solutions of
+consecutive TCP poses, each seeded with the one before, tracked by position control at
+the Panda's joint torques), the fingers' force limit set to the plan's grip force of each
+waypoint (it drops where the loose part begins), opens slowly and rises. While the grip
+is firm and the pivot end is off the table, the rest of the path is lowered a little
+(see :func:`execute_pivot`). Every few physics steps the run records what the part
 does: its turn about the pivot axis, whether it touches the table and the fingers, and
 whether any link of the hand touches the table.
 
@@ -18,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from stableplace.regrasp.pivot import PivotPlan
 from stableplace.regrasp.trajectory import ik_near
@@ -74,22 +78,15 @@ class PivotOutcome:
 
 
 def turn_about(start: np.ndarray, now: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
-    """(signed angle of the rotation start → now about ``axis``, radians; angle between
-    that rotation's own axis and ``axis``). ``start``, ``now``: 3×3 object → world."""
-    relative = now @ start.T
-    angle = float(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
-    own = np.array([relative[2, 1] - relative[1, 2], relative[0, 2] - relative[2, 0],
-                    relative[1, 0] - relative[0, 1]])
-    if np.linalg.norm(own) < 1e-9:
-        if angle < 1e-6:
-            return 0.0, 0.0
-        # 180°: the axis is the eigenvector of eigenvalue 1 (relative + I has rank 1).
-        sym = relative + np.eye(3)
-        own = sym[:, int(np.argmax(np.linalg.norm(sym, axis=0)))]
-    own = own / np.linalg.norm(own)
-    sign = 1.0 if own @ axis >= 0 else -1.0
-    off = float(np.arccos(np.clip(abs(own @ axis), 0.0, 1.0)))
-    return sign * angle, off
+    """(signed angle of the rotation start → now about the unit ``axis``, radians, in
+    [−π, π]; angle between that rotation's own axis, either sense, and ``axis``).
+    ``start``, ``now``: 3×3 object → world."""
+    rotvec = Rotation.from_matrix(np.asarray(now) @ np.asarray(start).T).as_rotvec()
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-9:
+        return 0.0, 0.0
+    along = float(rotvec @ axis) / angle
+    return float(np.copysign(angle, along)), float(np.arccos(min(1.0, abs(along))))
 
 
 def joint_path(planning, plan: PivotPlan, rng: np.random.Generator,
