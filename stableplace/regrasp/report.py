@@ -60,6 +60,14 @@ def regrasp_section(report, obj, result: dict, images: Path) -> None:
                                          MAX_OPENING, images / "final.png"),
                            f"final pose, type {final['type']}, "
                            f"{final['angle_to_goal_deg']:.0f}° from the goal type")
+    pivot = (result.get("plan") or {}).get("pivot")
+    if pivot:
+        outcome = result.get("pivot_outcome")
+        section.paragraph(f"First a pivot on the table: {pivot['angle_deg']:.0f}° about "
+                          f"{[round(v, 2) for v in pivot['axis']]}, loose grip "
+                          f"{pivot['grip_force']:.2f} N"
+                          + ("" if outcome is None else
+                             f"; executed: {'ok' if outcome['ok'] else outcome['reason']}"))
     if result.get("plan") is None:
         section.paragraph(f"No plan: {result.get('reason')}", "bad")
     elif "success" in result:

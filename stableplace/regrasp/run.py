@@ -70,7 +70,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     else:
         steps = len(data["plan"]["steps"])
         one = data["one_step"]
-        data["summary"] = (f"{steps}-step plan to type {data['goal_type']} "
+        pivot = "a pivot on the table, then " if data["plan"].get("pivot") else ""
+        data["summary"] = (f"{pivot}{steps}-step plan to type {data['goal_type']} "
                            f"(one step {'possible' if one['possible'] else 'impossible'})")
         if execute:
             data["summary"] += (f"; executed {data.get('steps', 0)} steps: "
