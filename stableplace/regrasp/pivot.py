@@ -37,7 +37,7 @@ TCP poses of ``panda_grasptarget`` (z approach, y closing axis) in the world.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
@@ -140,6 +140,17 @@ class PivotPlan:
     def pivot_edge(self) -> np.ndarray:
         """(2, 3) world endpoints of the first pivot: the support edge on the table."""
         return self.edges[0]
+
+    def moved(self, motion: np.ndarray) -> PivotPlan:
+        """The same pivot of the part moved by the world rigid motion ``motion`` (4×4; a
+        turn about the vertical and a shift along the table, as the part settles or is
+        tracked a little off its planned start): every world quantity moved with it."""
+        motion = np.asarray(motion, dtype=float)
+        rotation = motion[:3, :3]
+        edges = self.edges @ rotation.T + motion[:3, 3]
+        return replace(self, axis=rotation @ self.axis, start_pose=motion @ self.start_pose,
+                       poses=motion @ self.poses, tcp_path=motion @ self.tcp_path,
+                       end_pose=motion @ self.end_pose, edges=edges)
 
     def to_dict(self) -> dict:
         return {"axis": np.round(self.axis, 8).tolist(),

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stableplace.geometry.rotations import pose_matrix, rotation_about_z
 from stableplace.regrasp.pivot import PivotPlan
 from stableplace.regrasp.trajectory import ik_near
 from stableplace.sim.rest import RestConfig, settle
@@ -89,6 +90,22 @@ def turn_about(start: np.ndarray, now: np.ndarray, axis: np.ndarray) -> tuple[fl
     return float(np.copysign(angle, along)), float(np.arccos(min(1.0, abs(along))))
 
 
+def table_motion(planned: np.ndarray, tracked: np.ndarray) -> np.ndarray:
+    """4×4 world motion from the ``planned`` start pose of a pivot to the ``tracked`` one
+    (both 4×4 object → world), kept to a turn about the vertical and a shift along the
+    table: the pivot's arc follows the part as it lies, and a tracker's tilt noise does
+    not tip the arc."""
+    relative = tracked @ np.linalg.inv(planned)
+    x = relative[:3, 0]
+    yaw = float(np.arctan2(x[1], x[0]))
+    motion = np.eye(4)
+    motion[:3, :3] = rotation_about_z(yaw)
+    # Keep the part's centre (its start position's image) where the tracker sees it.
+    centre = planned[:3, 3]
+    motion[:2, 3] = (tracked[:3, 3] - motion[:3, :3] @ centre)[:2]
+    return motion
+
+
 def joint_path(planning, plan: PivotPlan, rng: np.random.Generator,
                max_jump: float = 0.3) -> list[np.ndarray] | None:
     """Joint configurations of the plan's TCP path (kinematic, in the ``planning``
@@ -115,7 +132,9 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
     config = config or PivotExecutionConfig()
     scene, world = executor.scene, executor.scene.world
     start_time = world.sim_time
-    start_rotation, _ = executor.object_pose()
+    start_rotation, start_position = executor.object_pose()
+    plan = plan.moved(table_motion(plan.start_pose, pose_matrix(start_rotation,
+                                                                 start_position)))
     force = float(plan.grip_forces[0])
     tcp = plan.tcp_path
     up = np.array([0.0, 0.0, 1.0])
