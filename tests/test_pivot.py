@@ -19,12 +19,13 @@ from stableplace.regrasp.pivot import (
     candidate_pivots,
     contact_edge,
     grip_force_window,
+    lift_force_limit,
     plan_pivot,
     roll_contacts,
     roll_poses,
     roll_poses_naive,
 )
-from stableplace.regrasp.pivot_execute import execute_pivot, joint_path, turn_about
+from stableplace.regrasp.pivot_execute import execute_pivot, joint_path, table_motion, turn_about
 from stableplace.regrasp.placements import flip_type, oracle_types
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.support import com_estimate, table_contact_points
@@ -119,6 +120,9 @@ def test_grip_force_window_formula():
     weight = 0.04 * 9.81
     assert low == pytest.approx(weight * 0.035 / (2 * 1.0 * 0.06))
     assert high == pytest.approx(0.25 * weight * 0.06 / (2 * PAD_TORSION))
+    # Lifting with the hand kept top-down: the key's 0.23 N stalls it at 37° (measured 36°).
+    limit = lift_force_limit(mass=0.0365, lever=0.0247)
+    assert np.rad2deg(np.arccos(0.23 / limit)) == pytest.approx(37.0, abs=1.5)
     # Too short a lever for the pads' torsion: the window closes.
     low, high = grip_force_window(mass=0.04, lever=0.01, reach=0.035)
     assert low > high
@@ -214,3 +218,21 @@ def test_regrasp_plans_and_runs_a_pivot_where_pick_and_place_has_none(key):
     assert result["pivot_outcome"]["ok"], result["pivot_outcome"]["reason"]
     assert result["success"], result["reason"]
     assert result["final"]["angle_to_goal_deg"] < 15.0
+
+
+def test_a_moved_plan_keeps_the_hand_path_on_the_part():
+    points, com = _box()
+    plan = plan_pivot(points, com, np.eye(3), BOX[2] / 2, np.array([0.0, 1.0, 0.0]), np.pi)
+    tracked = plan.start_pose.copy()
+    tracked[:3, :3] = rotation_about_z(0.3)
+    tracked[:3, 3] += [0.01, -0.02, 0.0]
+    motion = table_motion(plan.start_pose, tracked)
+    assert np.allclose(motion @ plan.start_pose, tracked, atol=1e-12)
+    moved = plan.moved(motion)
+    relative = np.linalg.inv(plan.poses) @ plan.tcp_path
+    assert np.allclose(np.linalg.inv(moved.poses) @ moved.tcp_path, relative, atol=1e-9)
+    assert np.allclose(moved.axis, rotation_about_z(0.3) @ plan.axis)
+    # A tracker's tilt is left out: the motion stays a yaw and a shift along the table.
+    tilted = tracked.copy()
+    tilted[:3, :3] = axis_rotation([1.0, 0.0, 0.0], 0.02) @ tracked[:3, :3]
+    assert np.allclose(table_motion(plan.start_pose, tilted)[2], [0, 0, 1, 0])
