@@ -363,12 +363,15 @@ def _execute_pivot(executor: Executor, pivot, steps: list, result: dict,
                    config: RegraspConfig) -> list:
     """Run the plan's pivot first (:mod:`stableplace.regrasp.pivot_execute`); its outcome
     goes into ``result["pivot_outcome"]``. The steps after it, or none (replanned from
-    where the part lies) when it left the part off its planned end pose."""
+    where the part lies) when it left the part off its planned end pose, which the steps
+    start from (the executor runs the pivot from the tracked pose, so a part that had
+    moved ends elsewhere too)."""
     outcome = execute_pivot(executor, pivot)
     result["pivot_outcome"] = outcome.to_dict()
     end = pivot.end_pose
     near = (np.linalg.norm(outcome.position - end[:3, 3]) <= config.node_distance
-            and outcome.end_error <= np.deg2rad(config.node_angle_deg))
+            and geodesic_distance(outcome.rotation, end[:3, :3])
+            <= np.deg2rad(config.node_angle_deg))
     return steps if near else []
 
 
