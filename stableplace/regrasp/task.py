@@ -297,10 +297,11 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         try:
             plan = planner.plan(rotation_in, position_in, goal_id)
         except PlanningError as error:
-            pivot = _pivot_first(planner, rotation_in, position_in, goal_id, rng, config,
-                                 error)
+            pivot, why = _pivot_first(planner, rotation_in, position_in, goal_id, rng,
+                                      config, error)
             if pivot is None:
-                result.update(plan=None, one_step=None, success=False, reason=str(error))
+                result.update(plan=None, one_step=None, success=False,
+                              reason=f"{error}{why}")
                 return result
             plan = pivot.then
         finally:
@@ -325,16 +326,16 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
 
 def _pivot_first(planner: RegraspPlanner, rotation, position, goal: int,
                  rng: np.random.Generator, config: RegraspConfig, error: PlanningError):
-    """A pivot-first plan (:mod:`stableplace.regrasp.pivot_plan`) where pick-and-place
-    has none, or None (pivots off, or none leads to the goal)."""
+    """(a pivot-first plan (:mod:`stableplace.regrasp.pivot_plan`) where pick-and-place
+    has none, or None; "" or why not, to append to the planner's reason)."""
     if not config.pivots:
-        return None
+        return None, ""
     try:
         pivot = plan_with_pivot(planner, rotation, position, goal, rng)
-    except PlanningError:
-        return None
+    except PlanningError as why:
+        return None, f"; {why}"
     pivot.then.one_step = {"possible": False, "reason": str(error)}
-    return pivot
+    return pivot, ""
 
 
 def _add_phases(plan_data: dict, planner: RegraspPlanner, plan, rng: np.random.Generator,
