@@ -149,8 +149,13 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
         return fail("IK failed along the pivot arc")
     # Down onto the grasp from above, open to the pre-grasp width.
     executor._fingers(plan.grasp.opening, force)
-    q_above = executor._ik_near(tcp[0, :3, :3], tcp[0, :3, 3] + config.approach_height * up,
-                                path[0])
+    # Above the grasp: near the grasp's configuration if IK finds one there, else any
+    # (the transit goes there checked; the straight descent is what must be short).
+    above = tcp[0, :3, 3] + config.approach_height * up
+    q_above = executor._ik_near(tcp[0, :3, :3], above, path[0])
+    if q_above is None:
+        q_above = executor.planning.solve_ik(tcp[0, :3, :3], above, executor.rng,
+                                             seeds=(path[0],))
     if q_above is None:
         return fail("IK failed above the pivot's grasp")
     executor._transit(scene.arm(), q_above, avoid_part=True)
