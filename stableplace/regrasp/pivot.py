@@ -94,8 +94,9 @@ class PivotConfig:
     max_force: float = 70.0
     #: N per finger while the hand turns with the part (no slip in the fingers)
     firm_force: float = 20.0
-    #: m the hand rises over the loose part, above the rolling arc
-    loose_rise: float = 0.002
+    #: m the hand rises above the rolling arc over the last ``landing_deg`` of the turn
+    landing_rise: float = 0.002
+    landing_deg: float = 15.0
 
 
 @dataclass(frozen=True)
@@ -444,10 +445,13 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
                            firm_until * (angle - angles) / max(angle - firm_until, 1e-9))
     tcp_path = hand_path(start, grasp, poses, a, hand_angles)
     # The loose grip lets the part slide up between the pads while the hand pushes it
-    # round (a key's fingertips grazed the table as it landed): the hand rises by up to
-    # ``loose_rise`` over the loose part.
-    loose_share = np.clip((angles - firm_until) / max(angle - firm_until, 1e-9), 0.0, 1.0)
-    tcp_path[:, 2, 3] += config.loose_rise * loose_share
+    # round (a key's fingertips grazed the table as it landed): the hand rises by
+    # ``landing_rise`` over the last ``landing_deg`` of the turn. Not earlier: the push
+    # presses the edge onto the table, whose friction turns the part (rising over the
+    # whole loose part, a key turned back with the hand).
+    landing = np.deg2rad(config.landing_deg)
+    share = np.clip((angles - max(firm_until, angle - landing)) / landing, 0.0, 1.0)
+    tcp_path[:, 2, 3] += config.landing_rise * share
     in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
     clear = hand_clear_of_cloud(in_hand, points, grasp.width + 0.004)
     if not clear.all():
