@@ -56,6 +56,9 @@ def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.
         path = joint_path(planner.scene, pivot, rng)
         if path is not None:
             reachable.append((pivot, path))
+    if not candidates:
+        raise PlanningError("no pivot: none of the cloud's passes the checks of the hand "
+                            "model, the table and the grip-force window")
     if not reachable:
         raise PlanningError(f"no pivot: {len(candidates)} candidate pivots of the cloud, "
                             "none within the arm's reach along its arc")
