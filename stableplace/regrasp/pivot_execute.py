@@ -23,7 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stableplace.geometry.rotations import pose_matrix, rotation_about_z
+from stableplace.geometry.rotations import (
+    angle_between,
+    gravity_direction,
+    pose_matrix,
+    rotation_about_z,
+)
 from stableplace.regrasp.pivot import PivotPlan
 from stableplace.regrasp.trajectory import ik_near
 from stableplace.sim.rest import RestConfig, settle
@@ -40,7 +45,8 @@ class PivotExecutionConfig:
     #: rad: consecutive IK solutions along the arc that differ more are another branch
     max_joint_jump: float = 0.3
     sample_every: int = 8             # physics steps between two records of the part
-    end_tolerance_deg: float = 10.0   # the part at rest this near the plan's end pose: done
+    #: the part at rest with its gravity direction this near the end pose's: done
+    end_tolerance_deg: float = 10.0
     press_step: float = 5e-4          # m lower per waypoint while the firm part is off the table
     max_press: float = 2e-3           # m, at most
 
@@ -62,12 +68,16 @@ class PivotOutcome:
     axis_error: float = float("nan")
     touching_fingers_at_rest: bool = False
     sim_time: float = 0.0
+    #: rad between the final pose's gravity direction and the end pose's (object frame):
+    #: off the face the pivot was for
+    face_error: float = float("nan")
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "reason": self.reason,
                 "hand_touched_table": self.hand_touched_table,
                 "touching_fingers_at_rest": self.touching_fingers_at_rest,
                 "end_error_deg": round(float(np.rad2deg(self.end_error)), 3),
+                "face_error_deg": round(float(np.rad2deg(self.face_error)), 3),
                 "axis_error_deg": round(float(np.rad2deg(self.axis_error)), 3),
                 "table_contact_fraction": round(float(self.turn[:, 2].mean()), 4)
                 if len(self.turn) else None,
@@ -216,12 +226,15 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
     end = plan.end_pose[:3, :3]
     relative = rotation @ end.T
     end_error = float(np.arccos(np.clip((np.trace(relative) - 1) / 2, -1.0, 1.0)))
+    # The face it rests on is what the pivot is for; a yaw on landing is no failure.
+    face_error = float(angle_between(gravity_direction(rotation), gravity_direction(end)))
     _, axis_error = turn_about(start_rotation, rotation, plan.axis)
     touching = executor._held()
     turn = np.array(records)
     reason = ""
-    if end_error > np.deg2rad(config.end_tolerance_deg):
-        reason = f"the part ended {np.rad2deg(end_error):.0f}° from the pivot's end pose"
+    if face_error > np.deg2rad(config.end_tolerance_deg):
+        reason = (f"the part came to rest {np.rad2deg(face_error):.0f}° from the face the "
+                  "pivot was for")
     elif touching:
         reason = "the part still touches a finger after the release"
     elif not executor._object_touches_table():
@@ -229,4 +242,4 @@ def execute_pivot(executor, plan: PivotPlan, config: PivotExecutionConfig | None
     elif hand_hit:
         reason = "the hand touched the table"
     return PivotOutcome(not reason, reason, turn, hand_hit, rotation, position, end_error,
-                        axis_error, touching, world.sim_time - start_time)
+                        axis_error, touching, world.sim_time - start_time, face_error)
