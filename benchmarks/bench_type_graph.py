@@ -40,7 +40,8 @@ def main() -> None:
     reachable = total = 0
     for obj in experiment_objects(names):
         rng = np.random.default_rng(0)
-        _, points, rotation, _ = draw_task(obj, rng, 0.05, observe_seed=1)
+        _, points, pose = draw_task(obj, rng, 0.05, observe_seed=1)
+        rotation = pose.rotation
         if not args.no_table_contact:
             points = np.vstack([points, table_contact_points(points,
                                                              gravity_direction(rotation))])
