@@ -650,6 +650,8 @@ def regrasp_command(
         mesh_pose: Optional[Path] = typer.Option(None, help="Cloud input: JSON pose of "
                                                             "--mesh at observation, in the "
                                                             "cloud's frame."),
+        threads: int = typer.Option(1, help="CPU threads for torch's prediction (0: "
+                                            "torch's default)."),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
@@ -666,7 +668,7 @@ def regrasp_command(
                           noises=noises, seed=seed, scale=scale, out=out, report=report,
                           convex_pieces=convex_pieces, tilted_releases=tilted_releases,
                           base=base_values, mesh=mesh, mesh_pose=mesh_pose,
-                          segment=segment, near=near_point)
+                          segment=segment, near=near_point, threads=threads)
     if as_json:
         _print_json(data)
     else:

@@ -63,6 +63,7 @@ def test_regrasp_plan_json_lists_grasps_poses_joints_and_intermediate_placements
     (("no_such_part",), "no_such_part"),
     (("t_nut", "--placements", "guessed"), "'guessed' is not one of 'predicted', 'oracle'"),
     (("t_nut", "--goal", "upside", "--placements", "oracle"), "goal"),
+    (("t_nut", "--threads", "-1"), "--threads"),
 ])
 def test_regrasp_bad_input_is_one_error_line(tmp_path, args, message):
     result = run("regrasp", *args, "-o", tmp_path / "plan.json")
