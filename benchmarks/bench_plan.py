@@ -1,7 +1,7 @@
 """Where the seconds of planning the demo T-nut's flip go, and the demo's total.
 
     .venv/bin/python benchmarks/bench_plan.py [--placements oracle|predicted]
-        [--seeds 0,1] [--no-demo]
+        [--seeds 0,1] [--no-demo] [--demo-threads N]
 
 For each seed: observes ``t_nut-test-0000`` (the part of ``stableplace demo`` and
 benchmarks/bench_regrasp.py), gets its placement types (predicted types are timed apart,
@@ -14,7 +14,8 @@ checks, with their call counts) and the path search; ``plan s`` is all of them, 
 the process's CPU seconds meanwhile (steadier than wall time on a busy machine). Then,
 unless ``--no-demo``, the wall time of the whole command
 ``stableplace regrasp t_nut --goal flip --execute -o plan.json`` (observe, predict, plan,
-execute) in a fresh process. On a machine shared with other jobs the figures are upper bounds:
+execute) in a fresh process, and its CPU seconds (``--demo-threads``: its ``--threads``).
+On a machine shared with other jobs the figures are upper bounds:
 the load (``os.getloadavg``) is printed with them.
 """
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -100,18 +102,22 @@ def plan_split(obj, seed: int, source: str) -> dict:
             "candidates": result.get("grasp_candidates", 0)}
 
 
-def demo_seconds() -> tuple[float, str]:
-    """Wall seconds of ``stableplace regrasp t_nut --goal flip --execute`` (its plan
-    written to a temporary file) and its last output line."""
+def demo_seconds(options: tuple[str, ...] = ()) -> tuple[float, float, str]:
+    """Wall and CPU seconds (user + system, its threads included) of ``stableplace
+    regrasp t_nut --goal flip --execute`` with ``options`` (its plan written to a
+    temporary file) and its last output line."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         done = subprocess.run([sys.executable, "-m", "stableplace", "regrasp", "t_nut",
                                "--goal", "flip", "--execute", "-o",
-                               os.path.join(folder, "plan.json")],
+                               os.path.join(folder, "plan.json"), *options],
                               capture_output=True, text=True)
         seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     lines = (done.stdout + done.stderr).strip().splitlines()
-    return seconds, (lines[-1] if lines else f"exit {done.returncode}")
+    return seconds, cpu, (lines[-1] if lines else f"exit {done.returncode}")
 
 
 def main() -> None:
@@ -119,6 +125,8 @@ def main() -> None:
     parser.add_argument("--placements", default="oracle", choices=("oracle", "predicted"))
     parser.add_argument("--seeds", default="0,1")
     parser.add_argument("--no-demo", action="store_true")
+    parser.add_argument("--demo-threads", type=int, default=None,
+                        help="the demo's --threads (default: the command's own)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     obj = make_part("t_nut", 0, "test")
@@ -144,9 +152,11 @@ def main() -> None:
               f"{split['candidates']:>6} "
               f"{split['steps'] if split['steps'] is not None else split['reason']}")
     if not args.no_demo:
-        seconds, last = demo_seconds()
-        print(f"stableplace regrasp t_nut --goal flip --execute: {seconds:.1f} s wall "
-              f"(load {os.getloadavg()[0]:.2f}); {last}")
+        options = () if args.demo_threads is None else ("--threads", str(args.demo_threads))
+        seconds, cpu, last = demo_seconds(options)
+        print(f"stableplace regrasp t_nut --goal flip --execute {' '.join(options)}: "
+              f"{seconds:.1f} s wall, {cpu:.1f} s CPU (load {os.getloadavg()[0]:.2f}); "
+              f"{last}")
 
 
 if __name__ == "__main__":
