@@ -3,12 +3,16 @@
 A grasp (TCP pose in the object frame) is feasible for an object pose (R, t) when, in this
 order (cheapest first, each stage counted in :class:`FeasibilityReport`):
 
+0. the open hand sliding in along its approach clears the part's convex pieces by
+   ``approach_margin`` (:func:`approach_sweep_mask`; the same in every pose, so the
+   caller computes it once per grasp and passes it to :func:`prefilter` as ``clear``);
 1. its approach direction points down by at least ``90° − max_tilt`` (else the hand would
    come from under the table's horizon);
 2. the model of the hand (palm and wrist boxes, the fingers' collision hulls), open to
    the grasp's width + 2 cm (:mod:`stableplace.grasping.hand`), stays above the table;
 3. inverse kinematics reaches the TCP pose within joint limits (random restarts, checked by
-   forward kinematics, :meth:`Scene.solve_ik`);
+   forward kinematics, :meth:`Scene.solve_ik`), to within ``grasp_tolerance`` (refined
+   from its own answer when it lands farther: ``solve_ik`` accepts 5 mm);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
    (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`);
 5. the approach pose (``approach_distance`` back along the approach) and the lift pose
@@ -41,6 +45,13 @@ class FeasibilityConfig:
     max_joint_jump: float = 1.2         # rad: approach/lift must stay near the grasp solution
     table_margin: float = 0.0005        # PyBullet's check of the real meshes
     object_margin: float = 0.0
+    #: m between the TCP of the grasp configuration (forward kinematics) and the grasp:
+    #: a 10 mm T-nut grasped 7 mm wide with the answer 1.7 mm off, along the pads, was
+    #: pinched at its edge and squeezed out of the fingers.
+    grasp_tolerance: float = 0.0005
+    #: m the open hand keeps from the part's convex pieces all along the approach (and so
+    #: the retreat) line, :func:`approach_sweep_mask`; None: not checked.
+    approach_margin: float | None = 0.002
 
 
 @dataclass(frozen=True)
@@ -75,22 +86,45 @@ def approach_tilts(grasps: list[Grasp], rotation: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(-approach_z, -1.0, 1.0))
 
 
+def approach_sweep_mask(grasps: list[Grasp], part_points: np.ndarray,
+                        config: FeasibilityConfig | None = None) -> np.ndarray:
+    """Stage 0: (G,) mask of the grasps whose open hand (fingers at the grasp's opening)
+    keeps ``approach_margin`` from the part all the way from the approach pose,
+    ``approach_distance`` back along TCP z, to the grasp; all True when the margin is
+    None. ``part_points``: (M, 3) object frame, the faces of the convex pieces the arm
+    is checked against (:func:`~stableplace.grasping.approach.piece_surface_points`).
+    Pose-independent: a grasp that fails sweeps its fingers through the part whichever
+    way the part lies (:mod:`stableplace.grasping.approach`). The place's retreat backs
+    out along the same line, less far, so it is covered too."""
+    from stableplace.grasping.approach import approach_clears_part
+    config = config or FeasibilityConfig()
+    if not grasps or config.approach_margin is None:
+        return np.ones(len(grasps), dtype=bool)
+    return approach_clears_part(np.array([g.pose for g in grasps]),
+                                np.array([g.opening for g in grasps]), part_points,
+                                config.approach_distance, config.approach_margin)
+
+
 def prefilter(grasps: list[Grasp], rotation: np.ndarray, position: np.ndarray,
-              config: FeasibilityConfig | None = None) -> tuple[np.ndarray, Counter]:
-    """Stages 1–2 for all grasps at once: a (G,) mask and the rejection counts."""
+              config: FeasibilityConfig | None = None, clear: np.ndarray | None = None
+              ) -> tuple[np.ndarray, Counter]:
+    """Stages 1–2 for all grasps at once, and stage 0 when its (G,) mask ``clear``
+    (:func:`approach_sweep_mask`) is given: a (G,) mask and the rejection counts."""
     config = config or FeasibilityConfig()
     rejected: Counter = Counter()
     if not grasps:
         return np.zeros(0, dtype=bool), rejected
+    swept = np.ones(len(grasps), dtype=bool) if clear is None else np.asarray(clear, bool)
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
     poses = np.array([g.pose for g in grasps])
     steep = approach_tilts(grasps, rotation) <= np.deg2rad(config.max_tilt_deg)
     openings = np.array([g.opening for g in grasps])
     clear = hand_lowest_height(poses, rotation, position, openings) \
         >= config.table_clearance
-    rejected["approach too flat"] = int(np.sum(~steep))
-    rejected["hand hits the table"] = int(np.sum(steep & ~clear))
-    return steep & clear, rejected
+    rejected["approach sweeps through the part"] = int(np.sum(~swept))
+    rejected["approach too flat"] = int(np.sum(swept & ~steep))
+    rejected["hand hits the table"] = int(np.sum(swept & steep & ~clear))
+    return swept & steep & clear, rejected
 
 
 def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
@@ -125,6 +159,10 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
         if q_grasp is None:
             report.rejected["IK failed"] += 1
             continue
+        q_grasp = _precise(scene, tcp_rotation, tcp, q_grasp, rng, config.grasp_tolerance)
+        if q_grasp is None:
+            report.rejected["IK imprecise"] += 1
+            continue
         if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
             report.rejected["arm collides at the grasp"] += 1
             continue
@@ -144,6 +182,20 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
         report.solutions[grasp.index] = GraspSolution(grasp.index, q_approach, q_grasp,
                                                       q_lift, float(tilts[index]))
     return report
+
+
+def _precise(scene: Scene, rotation: np.ndarray, position: np.ndarray, q: np.ndarray,
+             rng: np.random.Generator, tolerance: float) -> np.ndarray | None:
+    """``q``, or IK refined from it, whose TCP lies within ``tolerance`` metres of
+    ``position`` (the orientation stays within :meth:`Scene.solve_ik`'s check); None when
+    refining does not get there. The arm is left at the answer."""
+    for _ in range(2):
+        if np.linalg.norm(scene.forward(q)[1] - position) <= tolerance:
+            return q
+        q = scene.solve_ik(rotation, position, rng, seeds=(q,), restarts=0)
+        if q is None:
+            return None
+    return q if np.linalg.norm(scene.forward(q)[1] - position) <= tolerance else None
 
 
 def _nearby(scene: Scene, rotation: np.ndarray, position: np.ndarray, q_near: np.ndarray,

@@ -33,7 +33,7 @@ Frames: world (z up, table z = 0); object poses object frame → world; the TCP 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -112,8 +112,9 @@ class StepOutcome:
     #: node's, height of the object origin) after each phase: where a placement went wrong
     trace: list = field(default_factory=list)
     tipped: bool = False              # placed, but it came to rest in another type
-    #: failed before the part left the table (knocked on the way to the grasp): it lies
-    #: somewhere on the table, and a plan from there may still reach the goal
+    #: failed before the part left the table (knocked on the way to the grasp, or the
+    #: grasp missed): it lies somewhere on the table, and a plan from there, with another
+    #: grasp, may still reach the goal
     retry: bool = False
     #: transits of the step that found no clear way and went through HOME unchecked
     unchecked_transits: int = 0
@@ -353,6 +354,7 @@ class Executor:
 
         # Pick.
         resting = self.object_pose()
+        pick = self._aimed_at(pick, step.pick, resting)
         self._fingers(grasp.opening, config.grip_force)
         self._transit(self.scene.arm(), pick.q_lift, avoid_part=True)
         self.move(pick.q_approach)
@@ -364,11 +366,16 @@ class Executor:
         self.wait(config.grip_time)
         note("grasped")
         if self.scene.opening() < 0.2 * grasp.width:
+            # Back out the way the hand came in: a transit from among the part's
+            # features swept a finger through it (a 10 mm T-nut, knocked again so).
+            self._fingers(grasp.opening, config.grip_force)
+            self.wait(config.open_time)
+            self.move(pick.q_approach)
+            # Still on the table either way: the task plans again from where it lies.
             if self._moved_since(*resting):
-                self._fingers(grasp.opening, config.grip_force)
-                return outcome(False, "the hand pushed the part away on its final approach",
+                return outcome(False, "the part slipped out of the closing fingers",
                                retry=True)
-            return outcome(False, "grasp missed: the fingers closed on nothing")
+            return outcome(False, "grasp missed: the fingers closed on nothing", retry=True)
         held = self.object_in_hand()
         height_before = self.object_pose()[1][2]
         self.move(pick.q_lift)
@@ -393,6 +400,28 @@ class Executor:
         rest = step.place.rotation if step.place.settles_to is None else step.place.settles_to
         tipped = self._angle_to(rest) > config.tip_angle_deg
         return outcome(True, "", tipped)
+
+    def _aimed_at(self, solution, node, observed: tuple[np.ndarray, np.ndarray]):
+        """The pick's configurations (a :class:`GraspSolution`) moved with the part from
+        its planned ``node`` pose to where the tracker sees it (``observed``, rotation and
+        position): every planned TCP pose carried by the same rigid motion, IK near the
+        planned configuration. A plan goes on from a node the part settled within 8 mm
+        and 5° of; on a 10 mm part a grasp 7 mm wide misses by less. The planned ones
+        where IK finds no such solution near them."""
+        correction = pose_matrix(*observed) @ np.linalg.inv(
+            pose_matrix(node.rotation, node.position))
+        if np.allclose(correction, np.eye(4), atol=1e-7):
+            return solution
+        aimed = {}
+        for name in ("q_approach", "q_grasp", "q_lift"):
+            planned = getattr(solution, name)
+            target = correction @ pose_matrix(*self.planning.forward(planned))
+            q = self._ik_near(target[:3, :3], target[:3, 3], planned)
+            if q is None or np.max(np.abs(q - planned)) > self.config.realign_max_joint_move \
+                    or np.linalg.norm(self.planning.forward(q)[1] - target[:3, 3]) > 0.0005:
+                return solution
+            aimed[name] = q
+        return replace(solution, **aimed)
 
     def _leaned(self, rotation: np.ndarray, position: np.ndarray) -> np.ndarray:
         """4×4 object pose to place: the planned one turned onto the nearest resting face of

@@ -128,6 +128,15 @@ class ManipulationGraph:
             if common:
                 self.graph.add_edge(node.id, other.id, grasps=common)
 
+    def drop_grasp(self, grasp: int) -> None:
+        """Forget grasp index ``grasp`` in every node, and the edges it alone made."""
+        for node in self.nodes.values():
+            node.feasible.pop(grasp, None)
+        for a, b, data in list(self.graph.edges(data=True)):
+            data["grasps"] = [g for g in data["grasps"] if g != grasp]
+            if not data["grasps"]:
+                self.graph.remove_edge(a, b)
+
     def edge_grasps(self, a: int, b: int) -> list[int]:
         return self.graph.edges[a, b]["grasps"] if self.graph.has_edge(a, b) else []
 

@@ -26,8 +26,14 @@ import numpy as np
 
 from stableplace.geometry.convex_pieces import convex_pieces
 from stableplace.geometry.rotations import gravity_direction
+from stableplace.grasping.approach import piece_surface_points
 from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
-from stableplace.grasping.feasibility import FeasibilityConfig, GraspSolution, prefilter
+from stableplace.grasping.feasibility import (
+    FeasibilityConfig,
+    GraspSolution,
+    approach_sweep_mask,
+    prefilter,
+)
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import PlacementType, closest_type, roll_variants
 from stableplace.regrasp.support import Support, com_estimate, support_of
@@ -196,9 +202,9 @@ class RegraspPlanner:
         self.points = np.asarray(points, dtype=float)
         self.centre = self.points.mean(axis=0)
         self.scene = Scene(base=base)
-        self.scene.set_obstacle(
-            convex_pieces(self.points, self.config.obstacle_tolerance)
-            if self.config.obstacle_tolerance > 0 else self.points)
+        pieces = convex_pieces(self.points, self.config.obstacle_tolerance) \
+            if self.config.obstacle_tolerance > 0 else self.points
+        self.scene.set_obstacle(pieces)
         # Targeted approaches for every type and for the observed initial placement
         # (``extra_downs``, object-frame gravity directions), whose grasps start the plan.
         downs = np.array([t.down for t in types])
@@ -208,6 +214,15 @@ class RegraspPlanner:
         if not self.grasps:
             raise PlanningError("no antipodal grasp fits the hand on this object")
         self._grasp_poses = np.array([g.pose for g in self.grasps])
+        #: Points on the planning obstacle's pieces: stage 0 of the feasibility check
+        #: (:func:`approach_sweep_mask`) sweeps the hand against them.
+        self._piece_points = piece_surface_points(pieces)
+        #: (G,) stage 0 results so far, and which grasps have one: computed for a grasp
+        #: the first time it is up for the full check (seconds for all of them at once).
+        self._swept = np.ones(len(self.grasps), dtype=bool)
+        self._swept_done = np.zeros(len(self.grasps), dtype=bool)
+        #: (G,) grasps plans may still use: all but the ones :meth:`avoid_grasp` took.
+        self.usable = np.ones(len(self.grasps), dtype=bool)
         self.graph = ManipulationGraph(self.scene, self.grasps, self.config.feasibility)
         own = {t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
                for t in types}
@@ -244,13 +259,34 @@ class RegraspPlanner:
         support is narrower than the cloud shows)."""
         self.avoided.add(type_id)
 
+    def avoid_grasp(self, grasp: int) -> None:
+        """Plan no more with grasp index ``grasp`` (it failed on the real part before
+        the part left the table: the fingers knocked it or it slipped out of them as
+        they closed; another plan from where it lies should not take the same grasp, the
+        same motion relative to the part, again)."""
+        position = next(k for k, g in enumerate(self.grasps) if g.index == grasp)
+        self.usable[position] = False
+        self.graph.drop_grasp(grasp)
+
     def avoid_release(self, release: int) -> None:
         """Plan no more with the tilted release ``release`` (:attr:`Node.release`): let
         go there, the part kept falling elsewhere than onto the goal."""
         self.avoided_releases.add(release)
 
     def _prefilter(self, rotation, position) -> np.ndarray:
-        return prefilter(self.grasps, rotation, position, self.config.feasibility)[0]
+        return prefilter(self.grasps, rotation, position, self.config.feasibility,
+                         self.usable & self._swept)[0]
+
+    def _approach_clear(self, wanted: np.ndarray) -> np.ndarray:
+        """(G,) stage 0 mask (:func:`approach_sweep_mask`), computed now for the grasps
+        of ``wanted`` that have none yet; grasps not computed count as clear."""
+        todo = np.flatnonzero(wanted & ~self._swept_done)
+        if len(todo):
+            self._swept[todo] = approach_sweep_mask([self.grasps[k] for k in todo],
+                                                    self._piece_points,
+                                                    self.config.feasibility)
+            self._swept_done[todo] = True
+        return self._swept
 
     def _roll_variants(self, placement_type: PlacementType, own: dict[int, np.ndarray]
                        ) -> list[tuple[np.ndarray, float, np.ndarray]]:
@@ -381,6 +417,7 @@ class RegraspPlanner:
         (at most ``grasps_per_node`` per call; the others count as tried)."""
         if node.id in self._node_masks:        # only grasps its own roll lets through
             worth = worth & self._node_masks[node.id]
+        worth = worth & self.usable & self._approach_clear(worth)
         done = self._evaluated.get(node.id)
         if done is None:
             done = np.zeros(len(self.grasps), dtype=bool)

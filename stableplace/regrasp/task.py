@@ -376,10 +376,13 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
             if outcome.retry:
-                # Knocked before the grasp: still on the table, so wait until it rests and
-                # plan again from where the tracker sees it (the loop's step budget bounds
-                # the retries).
+                # Knocked before the grasp, or the grasp missed: still on the table, so
+                # wait until it rests and plan again from where the tracker sees it, with
+                # another grasp (the same one is the same motion relative to the part:
+                # a T-nut was knocked by one grasp twice so). The loop's step budget
+                # bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
+                planner.avoid_grasp(step.grasp.index)
                 steps = []
                 continue
             if not outcome.ok:
