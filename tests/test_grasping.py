@@ -6,7 +6,7 @@ import pytest
 from stableplace.geometry.pointcloud import estimate_normals
 from stableplace.geometry.rotations import geodesic_distance
 from stableplace.grasping.candidates import MAX_WIDTH, GraspConfig, antipodal_pairs, sample_grasps
-from stableplace.grasping.feasibility import feasible_grasps, prefilter
+from stableplace.grasping.feasibility import FeasibilityConfig, feasible_grasps, prefilter
 from stableplace.sim.robot import Scene, tcp_pose_for
 
 BOX = np.array([0.03, 0.05, 0.04])     # side lengths, metres; 0.05 along y
@@ -74,7 +74,9 @@ def test_feasible_grasps_reach_their_pose_by_forward_kinematics(scene, box_point
     for index, solution in list(report.solutions.items())[:10]:
         target_rotation, target = tcp_pose_for(rotation, position, by_index[index].pose)
         reached_rotation, reached = scene.forward(solution.q_grasp)
-        assert np.linalg.norm(reached - target) < 5e-3
+        # Within the grasp tolerance (0.5 mm), not IK's 5 mm: on a 10 mm part a first
+        # answer 1.7 mm off pinched an edge.
+        assert np.linalg.norm(reached - target) <= FeasibilityConfig().grasp_tolerance
         assert geodesic_distance(reached_rotation, target_rotation) < np.deg2rad(5)
         assert np.all(solution.q_grasp >= scene.limits.lower - 1e-9)
         assert np.all(solution.q_grasp <= scene.limits.upper + 1e-9)
