@@ -68,15 +68,15 @@ def test_feasible_grasps_reach_their_pose_by_forward_kinematics(scene, box_point
     rng = np.random.default_rng(3)
     grasps = sample_grasps(box_points, rng, GraspConfig(pairs=16, approaches=8))
     rotation, position = np.eye(3), np.array([0.0, 0.0, BOX[2] / 2])
-    report = feasible_grasps(scene, grasps, rotation, position, rng)
+    config = FeasibilityConfig(grasp_tolerance=0.0005)
+    report = feasible_grasps(scene, grasps, rotation, position, rng, config)
     assert report.solutions, report.summary()
     by_index = {g.index: g for g in grasps}
     for index, solution in list(report.solutions.items())[:10]:
         target_rotation, target = tcp_pose_for(rotation, position, by_index[index].pose)
         reached_rotation, reached = scene.forward(solution.q_grasp)
-        # Within the grasp tolerance (0.5 mm), not IK's 5 mm: on a 10 mm part a first
-        # answer 1.7 mm off pinched an edge.
-        assert np.linalg.norm(reached - target) <= FeasibilityConfig().grasp_tolerance
+        # Within the asked tolerance (0.5 mm), not IK's 5 mm: refined answers get there.
+        assert np.linalg.norm(reached - target) <= config.grasp_tolerance
         assert geodesic_distance(reached_rotation, target_rotation) < np.deg2rad(5)
         assert np.all(solution.q_grasp >= scene.limits.lower - 1e-9)
         assert np.all(solution.q_grasp <= scene.limits.upper + 1e-9)

@@ -50,10 +50,12 @@ class FeasibilityConfig:
     max_joint_jump: float = 1.2         # rad: approach/lift must stay near the grasp solution
     table_margin: float = 0.0005        # PyBullet's check of the real meshes
     object_margin: float = 0.0
-    #: m between the TCP of the grasp configuration (forward kinematics) and the grasp:
-    #: a 10 mm T-nut grasped 7 mm wide with the answer 1.7 mm off, along the pads, was
-    #: pinched at its edge and squeezed out of the fingers.
-    grasp_tolerance: float = 0.0005
+    #: m between the TCP of the grasp configuration (forward kinematics) and the grasp;
+    #: farther answers are refined from themselves. 5 mm (IK's own acceptance) by
+    #: default: at 0.5 mm the demo T-nut flipped from 11 of 20 initial placements against
+    #: 13 of 20 at 5 mm (docs/experiments/2026-12-22-robust-execution.md), though a 10 mm
+    #: T-nut grasped 7 mm wide with an answer 1.7 mm off was pinched at its edge.
+    grasp_tolerance: float = 0.005
     #: m the open hand keeps from the part's convex pieces all along the approach (and so
     #: the retreat) line, :func:`approach_sweep_mask`; None: not checked.
     approach_margin: float | None = 0.002
