@@ -270,12 +270,13 @@ def approach_directions(closing: np.ndarray, count: int, offset: float,
 
 
 def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0.0015,
-                    half_width: float = 0.007, chunk: int = 256) -> np.ndarray:
+                    half_width: float | None = None, chunk: int = 256) -> np.ndarray:
     """(G,) width of the contact patch of the narrower finger of each grasp (object-frame
     TCP poses), from the cloud ``points``.
 
     Closing, a pad stops at the outermost points in its footprint (TCP frame: the finger's
-    length along z, ``half_width`` to either side in x); the patch is those within
+    length along z, ``half_width`` to either side in x, by default the pad's
+    :data:`~stableplace.grasping.hand.PAD_HALF_WIDTH`); the patch is those within
     ``band`` of it. Its width is √12 times the standard deviation of the patch across
     its narrower principal direction in the pad's plane (the side of a uniform strip):
     ~0 for a point or an edge contact, about which the part pivots however hard it is
@@ -285,9 +286,11 @@ def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0
     from stableplace.grasping.hand import (
         FINGER_LENGTH,
         FINGER_START,
+        PAD_HALF_WIDTH,
         TCP_OFFSET,
         points_in_frames,
     )
+    half_width = PAD_HALF_WIDTH if half_width is None else half_width
     z_low, z_tip = FINGER_START - TCP_OFFSET, FINGER_START + FINGER_LENGTH - TCP_OFFSET
     widths = np.zeros(len(grasp_poses))
     for start in range(0, len(grasp_poses), chunk):

@@ -24,6 +24,8 @@ import numpy as np
 TCP_OFFSET = 0.105
 FINGER_START = 0.0584
 FINGER_LENGTH = 0.0538
+#: m, half the pads' width across the closing direction (TCP x): the strip a finger touches.
+PAD_HALF_WIDTH = 0.007
 PALM_LOW, PALM_HIGH = np.array([-0.0316, -0.104, -0.0259]), np.array([0.0316, 0.1004, 0.066])
 #: The flange and the last link behind the hand, as one generous box.
 WRIST_LOW, WRIST_HIGH = np.array([-0.06, -0.06, -0.12]), np.array([0.06, 0.06, -0.0259])

@@ -49,6 +49,7 @@ from stableplace.grasping.candidates import Grasp, contact_patches
 from stableplace.grasping.hand import (
     FINGER_LENGTH,
     FINGER_START,
+    PAD_HALF_WIDTH,
     TCP_OFFSET,
     hand_clear_of_cloud,
     hand_lowest_height,
@@ -83,7 +84,7 @@ class PivotConfig:
     #: m the whole hand keeps above the table along the path
     table_margin: float = 0.001
     #: m, half the pads' width across the part (the slab of points the fingers squeeze)
-    pad_half_width: float = 0.007
+    pad_half_width: float = PAD_HALF_WIDTH
     #: grip force chosen at this fraction of the way from the window's low end to its
     #: high end (log scale). At the low end: measured, the turn stalls well below the
     #: high end on a flanged block bearing (0.6 N turns it, 0.9 N does not, the window
