@@ -70,6 +70,10 @@ class ExecutionConfig:
     descent_start: float = 0.015      # m above the planned place pose where the descent begins
     descent_limit: float = 0.006      # m below it where the descent gives up looking for contact
     open_time: float = 0.6            # s: the fingers open this slowly (no kick)
+    #: N per finger once the fingers stall on the part while opening: they hold where they
+    #: stopped this lightly, so the retreat does not drag the part along (see
+    #: :meth:`Executor._relax_if_stalled`)
+    relax_force: float = 1.0
     retreat_distance: float = 0.05    # m back along the approach after releasing
     rise_height: float = 0.08         # m straight up after the retreat, clear of the part
     #: m straight up before the way to a pick when no way from where the hand is clears the
@@ -520,6 +524,7 @@ class Executor:
             self._fingers(current + (opening - current) * k / steps, config.grip_force)
             self.wait(config.open_time / steps)
         note("opened")
+        self._relax_if_stalled(opening)
         q_open = self.scene.arm()
         self._retreat(step)
         if not self._left_on_table():
@@ -531,10 +536,25 @@ class Executor:
             self.move(q_open)
             self._fingers(MAX_OPENING, config.grip_force)
             self.wait(config.open_time)
+            self._relax_if_stalled(MAX_OPENING)
             self._retreat(step)
             if not self._left_on_table():
                 return "the part came away with the hand on release"
         return ""
+
+    def _relax_if_stalled(self, opening: float) -> None:
+        """Fingers that stopped short of ``opening`` while still touching the part are
+        jammed on it, not opening: hold them where they are with ``relax_force``.
+
+        Seen on a square nut and a bush lying on the table: the fingers stopped a cm
+        or more short of the opening, one still pressed on the part with the grip force,
+        and the retreat lifted the part with the hand. Held lightly where they stopped,
+        they press on nothing and the part stays as the hand backs out (a real gripper's
+        move, too, stops where it is blocked and then holds with its set force). Measured
+        in docs/experiments/2026-12-22-robust-execution.md."""
+        if self.scene.opening() < opening - 0.002 and self._held():
+            self._fingers(self.scene.opening(), self.config.relax_force)
+            self.wait(self.config.settle_in_hand_time)
 
     def _retreat(self, step: Step) -> None:
         """Back out along the approach, then rise clear of the part."""
