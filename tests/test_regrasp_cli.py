@@ -159,6 +159,23 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
     assert summary["unchecked_transits"] == 3
 
 
+def test_the_summary_counts_tasks_successes_and_skips_per_category():
+    from stableplace.regrasp.experiment import summarize
+    records = [{"object": "key-test-0000", "category": "key", "success": True, "steps": 2,
+                "time": 1.0, "reason": ""},
+               {"object": "key-test-0001", "category": "key", "success": False, "steps": 0,
+                "time": 1.0, "reason": "no plan"},
+               {"object": "pin-test-0000", "category": "pin", "success": None, "steps": 0,
+                "reason": "every draw was solvable in one step"},
+               {"object": "random/005", "success": True, "steps": 1, "time": 1.0,
+                "reason": ""}]
+    by_category = summarize(records)["by_category"]
+    assert by_category == {"key": {"tasks": 2, "successes": 1, "skips": 0},
+                           "pin": {"tasks": 0, "successes": 0, "skips": 1},
+                           "random/005": {"tasks": 1, "successes": 1, "skips": 0}}
+    assert sum(row["tasks"] for row in by_category.values()) == summarize(records)["tasks"]
+
+
 def test_a_task_record_reads_how_the_last_executed_step_ended():
     from stableplace.regrasp.experiment import task_outcome
 

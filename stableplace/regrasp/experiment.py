@@ -123,4 +123,21 @@ def summarize(records: list[dict]) -> dict:
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
             "mean_time_s": round(float(np.mean([r["time"] for r in counted])), 2)
             if counted else None,
-            "failures": sorted({r["reason"] for r in counted if not r["success"]})}
+            "failures": sorted({r["reason"] for r in counted if not r["success"]}),
+            "by_category": category_counts(records)}
+
+
+def category_counts(records: list[dict]) -> dict[str, dict[str, int]]:
+    """Per category (a record without one counts under its object's name): ``tasks``
+    (constrained tasks), ``successes`` and ``skips`` (parts whose every draw was solvable
+    in one step), categories in the order they first appear."""
+    counts: dict[str, dict[str, int]] = {}
+    for record in records:
+        row = counts.setdefault(record.get("category") or record.get("object", ""),
+                                {"tasks": 0, "successes": 0, "skips": 0})
+        if record.get("success") is None:
+            row["skips"] += 1
+        else:
+            row["tasks"] += 1
+            row["successes"] += bool(record["success"])
+    return counts
