@@ -215,11 +215,59 @@ def snap_to_faces(types: list[PlacementType], points: np.ndarray, max_deg: float
 def resting_faces(points: np.ndarray, com: np.ndarray) -> np.ndarray:
     """(F, 3) object-frame gravity directions of the quasi-static stable poses of the
     cloud's convex hull with centre of mass ``com`` (trimesh)."""
+    return hull_rests(points, com)[0]
+
+
+def hull_rests(points: np.ndarray, com: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((F, 3) object-frame gravity directions, (F,) probabilities) of the quasi-static
+    stable poses of the cloud's convex hull with centre of mass ``com`` (trimesh; the
+    probabilities sum to 1 over the hull's stable poses)."""
     import trimesh
     hull = trimesh.convex.convex_hull(np.asarray(points, dtype=float))
-    transforms, _ = trimesh.poses.compute_stable_poses(hull, center_mass=com, threshold=0.0)
-    return np.array([gravity_direction(t[:3, :3]) for t in transforms]) \
-        if len(transforms) else np.zeros((0, 3))
+    transforms, probabilities = trimesh.poses.compute_stable_poses(hull, center_mass=com,
+                                                                  threshold=0.0)
+    if not len(transforms):
+        return np.zeros((0, 3)), np.zeros(0)
+    return (np.array([gravity_direction(t[:3, :3]) for t in transforms]),
+            np.asarray(probabilities, dtype=float))
+
+
+def hull_bridges(types: list[PlacementType], points: np.ndarray, tolerance_deg: float,
+                 min_probability: float = 0.02) -> list[PlacementType]:
+    """Bridge types from the cloud itself: the stable poses of its convex hull
+    (:func:`hull_rests`, the hull's solid centroid as centre of mass) that no type of
+    ``types`` lies within ``tolerance_deg`` of, with a quasi-static probability of at
+    least ``min_probability`` (most probable first; each one's score), as new types
+    (ids after the largest of ``types``) that a plan may pass through but never aims at.
+
+    Why: the predictor can leave out a narrow rest that a flip needs as its
+    intermediate placement. The demo T-nut lying on its flange shares stage 1–2 grasps
+    with its two long sides only (its 4.8 mm flange leaves the fingertips no room for a
+    grasp steep enough both lying and standing on an end), and the prediction of some
+    observations keeps neither side (docs/regrasp.md, "Bridges from the cloud's hull").
+    ``points``: the object-frame cloud; the rotations are object → world with the
+    smallest turn from the identity, the heights put the cloud's lowest point on the
+    table."""
+    from stableplace.regrasp.support import com_estimate
+    points = np.asarray(points, dtype=float)
+    directions, probabilities = hull_rests(points, com_estimate(points))
+    tolerance = np.deg2rad(tolerance_deg)
+    axis = types[0].axis if types else None
+    next_id = max((t.id for t in types), default=-1) + 1
+    bridges: list[PlacementType] = []
+    for k in np.argsort(-probabilities, kind="stable"):
+        if probabilities[k] < min_probability:
+            break
+        if any(t.angle_to(directions[k]) <= tolerance for t in [*types, *bridges]):
+            continue
+        # From upside down where the face points up: the turn from the identity would
+        # be a half turn about no defined axis.
+        start = np.diag([1.0, -1.0, -1.0]) if directions[k][2] > 0 else np.eye(3)
+        rotation = _turn_down_to(start, directions[k])
+        height = -float(np.min(points @ rotation.T, axis=0)[2])
+        bridges.append(PlacementType(next_id + len(bridges), rotation, height,
+                                     float(probabilities[k]), axis=axis, bridge=True))
+    return bridges
 
 
 def turn_onto_face(rotation: np.ndarray, faces: np.ndarray, max_deg: float) -> np.ndarray:

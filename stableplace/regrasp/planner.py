@@ -254,6 +254,24 @@ class RegraspPlanner:
     def close(self) -> None:
         self.scene.close()
 
+    def add_types(self, types: list[PlacementType]) -> None:
+        """Plan with ``types`` too (ids not used yet; e.g. bridges from the cloud's hull,
+        :func:`~stableplace.regrasp.placements.hull_bridges`): their stage 1–2 masks,
+        quality and support as for the first types. The grasp candidates stay the ones
+        sampled, without approaches aimed at the new types; tilted releases already
+        chosen stay."""
+        types = [t for t in types if t.id not in self.types]
+        own = {**self.masks, **{t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
+                                for t in types}}
+        self.types.update({t.id: t for t in types})
+        for t in types:
+            self.variants[t.id] = self._roll_variants(t, own)
+            self.masks[t.id] = np.logical_or.reduce([m for _, _, m in self.variants[t.id]])
+            support = support_of(self.points, self.com, t.rotation)
+            self.quality[t.id] = placement_quality(t, support)
+            if support.margin < 0:
+                self.cannot_rest.add(t.id)
+
     def avoid(self, type_id: int) -> None:
         """Plan no more through ``type_id`` (the part tipped over when placed in it: its
         support is narrower than the cloud shows)."""

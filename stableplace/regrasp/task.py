@@ -22,6 +22,7 @@ from stableplace.regrasp.placements import (
     SNAP_DEG,
     PlacementType,
     flip_type,
+    hull_bridges,
     oracle_types,
     predicted_types,
     snap_to_faces,
@@ -117,6 +118,9 @@ class RegraspConfig:
     #: Where no pick-and-place sequence reaches the goal type, plan a pivot on the table
     #: first (:mod:`stableplace.regrasp.pivot_plan`).
     pivots: bool = True
+    #: Where the types give no plan, plan again with the resting faces of the cloud's
+    #: hull that no type covers as bridges (:func:`plan_with_bridges`), before pivots.
+    hull_bridges: bool = True
 
 
 #: Where a regrasp's placement types come from (:func:`placement_types`).
@@ -298,7 +302,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         start = time.perf_counter()
         pivot = None
         try:
-            plan = planner.plan(rotation_in, position_in, goal_id)
+            plan = plan_with_bridges(planner, rotation_in, position_in, goal_id,
+                                     config.hull_bridges)
         except PlanningError as error:
             pivot, why = _pivot_first(planner, rotation_in, position_in, goal_id, rng,
                                       config, error)
@@ -309,6 +314,8 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
             plan = pivot.then
         finally:
             result["timings"]["plan"] = round(time.perf_counter() - start, 3)
+            # Bridges from the cloud's hull (plan_with_bridges) are types planned with.
+            result["types"] = [t.to_dict() for t in planner.types.values()]
         result["plan"] = plan.to_dict()
         result["plan"]["pivot"] = None if pivot is None else pivot.to_dict()
         result["one_step"] = plan.one_step
@@ -326,6 +333,32 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
         return result
     finally:
         planner.close()
+
+
+def plan_with_bridges(planner: RegraspPlanner, rotation, position, goal: int,
+                      bridges: bool = True):
+    """``planner.plan``; where it has no plan and ``bridges``, once more with the cloud's
+    own resting faces that no type covers added as bridge types
+    (:func:`~stableplace.regrasp.placements.hull_bridges`, added to the planner for good:
+    later replans use them too). Raises :class:`PlanningError` with both reasons.
+
+    A predictor can leave out the narrow rest a flip goes through: of the demo T-nut's 20
+    observations of ``benchmarks/bench_flip_robustness.py`` lying on its flange, two
+    predicted neither long side, the only placements whose grasps link the flange to its
+    other face for this hand."""
+    try:
+        return planner.plan(rotation, position, goal)
+    except PlanningError as error:
+        added = hull_bridges(list(planner.types.values()), planner.points,
+                             planner.config.type_tolerance_deg) if bridges else []
+        if not added:
+            raise
+        planner.add_types(added)
+        try:
+            return planner.plan(rotation, position, goal)
+        except PlanningError as again:
+            raise PlanningError(f"{error}; with {len(added)} resting faces of the cloud's "
+                                f"hull as bridge types: {again}") from None
 
 
 def _pivot_first(planner: RegraspPlanner, rotation, position, goal: int,
@@ -419,7 +452,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 break
             if not steps:
                 try:
-                    steps = list(planner.plan(rotation, position, goal).steps)
+                    steps = list(plan_with_bridges(planner, rotation, position, goal,
+                                                   config.hull_bridges).steps)
                 except PlanningError as error:
                     reason = f"replanning after step {index}: {error}"
                     break
