@@ -245,9 +245,9 @@ def hull_bridges(types: list[PlacementType], points: np.ndarray, tolerance_deg: 
     with its two long sides only (its 4.8 mm flange leaves the fingertips no room for a
     grasp steep enough both lying and standing on an end), and the prediction of some
     observations keeps neither side (docs/regrasp.md, "Bridges from the cloud's hull").
-    ``points``: the object-frame cloud; the rotations are object → world with the
-    smallest turn from the identity, the heights put the cloud's lowest point on the
-    table."""
+    ``points``: the object-frame cloud; the rotations are object → world, the smallest
+    turn from the identity (from a half turn about x for a face that points up), the
+    heights put the cloud's lowest point on the table."""
     from stableplace.regrasp.support import com_estimate
     points = np.asarray(points, dtype=float)
     directions, probabilities = hull_rests(points, com_estimate(points))

@@ -261,8 +261,9 @@ class RegraspPlanner:
         sampled, without approaches aimed at the new types; tilted releases already
         chosen stay."""
         types = [t for t in types if t.id not in self.types]
-        own = {**self.masks, **{t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
-                                for t in types}}
+        own = dict(self.masks)
+        own.update({t.id: self._prefilter(t.rotation, np.array([0.0, 0.0, t.height]))
+                    for t in types})
         self.types.update({t.id: t for t in types})
         for t in types:
             self.variants[t.id] = self._roll_variants(t, own)
