@@ -184,6 +184,37 @@ def test_outermost_agrees_with_a_pair_by_pair_loop():
     assert 0 < fast.sum() < len(fast)
 
 
+def _all_round_naive(points, pairs, pad_radius, thickness, margin):
+    """One pair, one point at a time."""
+    keep = []
+    for i, j in pairs:
+        a, b = points[i], points[j]
+        centre, half = (a + b) / 2, np.linalg.norm(b - a) / 2
+        axis = (b - a) / (2 * half)
+        blocked = False
+        for point in points:
+            rel = point - centre
+            along = rel @ axis
+            if half + margin < abs(along) < half + thickness and \
+                    np.linalg.norm(rel - along * axis) < pad_radius:
+                blocked = True
+        keep.append(not blocked)
+    return np.array(keep)
+
+
+def test_reachable_all_round_agrees_with_a_pair_by_pair_loop():
+    from stableplace.grasping.candidates import reachable_all_round
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-0.03, 0.03, (200, 3))
+    pairs = rng.choice(len(points), (80, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    args = dict(pad_radius=0.008, finger_thickness=0.025, margin=0.002)
+    fast = reachable_all_round(points, pairs, chunk=7, **args)
+    naive = _all_round_naive(points, pairs, *args.values())
+    assert np.array_equal(fast, naive)
+    assert 0 < fast.sum() < len(fast)
+
+
 def _boss_on_plate(rng, contact_height):
     """A 30 mm cube standing on a 70 × 70 × 5 mm plate (top at z = 2.5 mm), and the index
     pair of two points on opposite side walls of the cube at ``contact_height``."""

@@ -124,12 +124,23 @@ def reachable_all_round(points: np.ndarray, pairs: np.ndarray, pad_radius: float
     beyond a contact, along the closing line, within a disc of a pad's size round it.
     Stricter than :func:`outermost`: these pairs give grasps in most placements."""
     keep = np.ones(len(pairs), dtype=bool)
+    squared = np.einsum("nk,nk->n", points, points)
     for start in range(0, len(pairs), chunk):
-        half, axis, rel, along = _along_pairs(points, pairs[start:start + chunk])
-        radial = np.linalg.norm(rel - along[..., None] * axis[:, None], axis=-1)
-        beyond = (np.abs(along) > half[:, None] + margin) & \
-            (np.abs(along) < half[:, None] + finger_thickness) & (radial < pad_radius)
-        keep[start:start + chunk] = ~beyond.any(axis=1)
+        block = pairs[start:start + chunk]
+        a, b = points[block[:, 0]], points[block[:, 1]]
+        half = np.linalg.norm(b - a, axis=1) / 2.0
+        axis = (b - a) / (2.0 * half[:, None])
+        centre = (a + b) / 2.0
+        # Coordinates relative to each pair's centre from (N, B) products, not (B, N, 3)
+        # differences: along the axis, and squared distance to the centre.
+        along = points @ axis.T - np.einsum("bk,bk->b", centre, axis)
+        distance2 = squared[:, None] - 2.0 * (points @ centre.T) + \
+            np.einsum("bk,bk->b", centre, centre)
+        radial2 = distance2 - along * along
+        reach = np.abs(along)
+        beyond = (reach > half + margin) & (reach < half + finger_thickness) & \
+            (radial2 < pad_radius ** 2)
+        keep[start:start + chunk] = ~beyond.any(axis=0)
     return keep
 
 
@@ -295,27 +306,36 @@ def contact_patches(grasp_poses: np.ndarray, points: np.ndarray, band: float = 0
     widths = np.zeros(len(grasp_poses))
     for start in range(0, len(grasp_poses), chunk):
         poses = grasp_poses[start:start + chunk]
-        x, z = points_in_frames(poses, points, axes=(0, 2))            # (B, N) each
-        # A pad's footprint holds a few per cent of the points: the rest is done on
-        # those alone, as flat (grasp, point) lists.
+        x, y, z = points_in_frames(poses, points)                      # (B, N) each
+        # About 40 % of the (grasp, point) pairs lie in a pad's footprint: the rest is
+        # done on those alone, as flat lists in row order (grasp indices ascending).
         inside = np.abs(x) <= half_width
         inside &= z >= z_low
         inside &= z <= z_tip
-        grasp, point = np.nonzero(inside)
-        fx, fz = x[grasp, point], z[grasp, point]
-        fy = np.einsum("nk,nk->n", points[point] - poses[grasp, :3, 3], poses[grasp, :3, 1])
+        grasp = np.nonzero(inside)[0]
+        fx, fy, fz = x[inside], y[inside], z[inside]
         narrowest = np.full(len(poses), np.inf)
         for side in (1.0, -1.0):
             outward = side * fy
             under = outward > 0
             g, out = grasp[under], outward[under]
-            top = np.full(len(poses), -np.inf)
-            np.maximum.at(top, g, out)
+            top = _group_maxima(g, out, len(poses))
             patch = out >= top[g] - band
             narrowest = np.minimum(narrowest, _strip_widths(g[patch], fx[under][patch],
                                                             fz[under][patch], len(poses)))
         widths[start:start + chunk] = narrowest
     return widths
+
+
+def _group_maxima(group: np.ndarray, values: np.ndarray, count: int) -> np.ndarray:
+    """(count,) largest of ``values`` per group (``group``: ascending group indices in
+    [0, count)); −inf for empty groups. One ``reduceat`` over the runs of equal indices
+    (``np.maximum.at`` took a quarter of the patches' time)."""
+    top = np.full(count, -np.inf)
+    if len(group):
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        top[group[starts]] = np.maximum.reduceat(values, starts)
+    return top
 
 
 def _strip_widths(group: np.ndarray, x: np.ndarray, z: np.ndarray, count: int
