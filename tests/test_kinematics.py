@@ -1,5 +1,7 @@
 """The numpy kinematics of the Panda against PyBullet's, and its batch IK."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -31,6 +33,42 @@ def test_forward_kinematics_agree_with_pybullet(scene):
         assert np.allclose(world[:3, :3], rotation, atol=1e-6)
 
 
+def _forward_naive(chain, q):
+    """One configuration and one 4×4 product at a time (Rodrigues per joint), the
+    Jacobian's columns from each joint's frame."""
+    poses, jacobians = [], []
+    for row in q:
+        frame, axes, points = np.eye(4), [], []
+        for k, angle in enumerate(row):
+            frame = frame @ chain.origins[k]
+            axes.append(frame[:3, :3] @ chain.axes[k])
+            points.append(frame[:3, 3].copy())
+            turn = np.eye(4)
+            turn[:3, :3] = Rotation.from_rotvec(angle * chain.axes[k]).as_matrix()
+            frame = frame @ turn
+        frame = frame @ chain.tip
+        linear = [np.cross(a, frame[:3, 3] - p) for a, p in zip(axes, points)]
+        poses.append(frame)
+        jacobians.append(np.vstack([np.array(linear).T, np.array(axes).T]))
+    return np.array(poses), np.array(jacobians)
+
+
+def test_batch_forward_kinematics_agree_with_a_joint_by_joint_loop():
+    chain = panda_arm(PANDA_URDF)
+    q = np.random.default_rng(5).uniform(chain.lower, chain.upper, (20, 7))
+    poses, jacobians = chain.forward(q)
+    naive_poses, naive_jacobians = _forward_naive(chain, q)
+    assert np.allclose(poses, naive_poses, atol=1e-12)
+    assert np.allclose(jacobians, naive_jacobians, atol=1e-12)
+    # A chain whose axes are not all z, as URDFs other than the Panda's have.
+    tilted = Rotation.random(7, random_state=6).apply(np.eye(3)[2])
+    other = replace(chain, axes=tilted)
+    poses, jacobians = other.forward(q)
+    naive_poses, naive_jacobians = _forward_naive(other, q)
+    assert np.allclose(poses, naive_poses, atol=1e-12)
+    assert np.allclose(jacobians, naive_jacobians, atol=1e-12)
+
+
 def test_jacobian_agrees_with_finite_differences():
     chain = panda_arm(PANDA_URDF)
     q = np.random.default_rng(1).uniform(chain.lower, chain.upper, (5, 7))
@@ -51,11 +89,13 @@ def test_jacobian_agrees_with_finite_differences():
 def test_rotation_errors_agree_with_scipy_also_near_a_half_turn():
     targets = Rotation.random(500, random_state=2).as_matrix()
     current = Rotation.random(500, random_state=3).as_matrix()
-    half_turns = Rotation.from_rotvec([[0.0, 0.0, np.pi - 1e-3],
+    # Either side of where the axis is taken from scipy (sin θ < 1e-4), and a half turn.
+    half_turns = Rotation.from_rotvec([[0.0, 0.0, np.pi - 1e-3], [0.0, np.pi - 2e-4, 0.0],
+                                       [np.pi - 5e-5, 0.0, 0.0],
                                        [np.pi / np.sqrt(2), np.pi / np.sqrt(2), 0.0]]
                                       ).as_matrix()
     targets = np.concatenate([targets, half_turns])
-    current = np.concatenate([current, np.tile(np.eye(3), (2, 1, 1))])
+    current = np.concatenate([current, np.tile(np.eye(3), (4, 1, 1))])
     expected = Rotation.from_matrix(targets @ current.transpose(0, 2, 1)).as_rotvec()
     assert np.allclose(rotation_errors(targets, current), expected, atol=1e-9)
 

@@ -88,18 +88,21 @@ class Chain:
         velocity, both in the chain's root frame)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         count, joints = q.shape
+        origin_rotations, turn_sines, turn_cosines, joint_axes = self._turn_terms
         # Rotations and translations apart: 3×3 products are cheaper than 4×4 ones.
         rotation = np.broadcast_to(np.eye(3), (count, 3, 3))
         position = np.zeros((count, 3))
         axes_world = np.zeros((count, joints, 3))
         points = np.zeros((count, joints, 3))
+        sines, cosines = np.sin(q), 1.0 - np.cos(q)
         for k in range(joints):
-            origin = self.origins[k]
-            position = position + rotation @ origin[:3, 3]
-            rotation = rotation @ origin[:3, :3]
-            axes_world[:, k] = rotation @ self.axes[k]
+            position = position + rotation @ self.origins[k, :3, 3]
+            axes_world[:, k] = rotation @ joint_axes[k]
             points[:, k] = position
-            rotation = rotation @ _turns(self.axes[k], q[:, k])
+            # origin · turn(q) = O + sin q · O·K + (1 − cos q) · O·K² (Rodrigues), K the
+            # axis's skew matrix: one product per joint.
+            rotation = rotation @ (origin_rotations[k] + sines[:, k, None, None] * turn_sines[k]
+                                   + cosines[:, k, None, None] * turn_cosines[k])
         pose = np.zeros((count, 4, 4))
         pose[:, :3, :3] = rotation @ self.tip[:3, :3]
         pose[:, :3, 3] = position + rotation @ self.tip[:3, 3]
@@ -107,6 +110,15 @@ class Chain:
         linear = _cross(axes_world, pose[:, None, :3, 3] - points)
         jacobian = np.concatenate([linear, axes_world], axis=2).transpose(0, 2, 1)
         return pose, jacobian
+
+    @functools.cached_property
+    def _turn_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per joint: the origin's rotation O, O·K and O·K² (K the axis's skew matrix)
+        and O·axis, the axis in the frame before the joint; (J, 3, 3) ×3 and (J, 3)."""
+        rotations = self.origins[:, :3, :3]
+        skews = np.array([_skew(axis) for axis in self.axes])
+        return (rotations, rotations @ skews, rotations @ skews @ skews,
+                np.einsum("jab,jb->ja", rotations, self.axes))
 
     def solve(self, targets: np.ndarray, seeds: np.ndarray, iterations: int = 80,
               position_tolerance: float = 1e-5, angle_tolerance: float = 1e-4,
@@ -132,13 +144,13 @@ class Chain:
             pose, jacobian = self.forward(q[active])
             error_position = targets[active, :3, 3] - pose[:, :3, 3]
             error_rotation = rotation_errors(targets[active, :3, :3], pose[:, :3, :3])
-            reached = (np.linalg.norm(error_position, axis=1) <= position_tolerance) & \
-                (np.linalg.norm(error_rotation, axis=1) <= angle_tolerance)
+            distance = np.sqrt(np.einsum("bk,bk->b", error_position, error_position))
+            angle = np.sqrt(np.einsum("bk,bk->b", error_rotation, error_rotation))
+            reached = (distance <= position_tolerance) & (angle <= angle_tolerance)
             done[active[reached]] = True
             # Rows pinned at a joint limit or out of reach stop shrinking their error:
             # they are dropped after ``patience`` iterations (they failed).
-            size = np.linalg.norm(error_position, axis=1) + 0.1 * np.linalg.norm(
-                error_rotation, axis=1)
+            size = distance + 0.1 * angle
             better = size < 0.99 * best[active]
             best[active] = np.minimum(best[active], size)
             stalled[active] = np.where(better, 0, stalled[active] + 1)
@@ -163,10 +175,15 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
+def _skew(axis: np.ndarray) -> np.ndarray:
+    """The 3×3 matrix K with K·v = axis × v."""
+    return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
+                     [-axis[1], axis[0], 0.0]])
+
+
 def _turns(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """(B, 3, 3) rotations by ``angles`` (B,) about one unit ``axis`` (Rodrigues)."""
-    skew = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
-                     [-axis[1], axis[0], 0.0]])
+    skew = _skew(axis)
     sin, cos = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
     return np.eye(3) + sin * skew + (1.0 - cos) * (skew @ skew)
 
@@ -181,8 +198,9 @@ def rotation_errors(targets: np.ndarray, current: np.ndarray) -> np.ndarray:
     sine = np.linalg.norm(vee, axis=1)
     angle = np.arctan2(sine, cosine)          # arccos loses the small angles
     out = vee * np.where(sine > 1e-9, angle / np.maximum(sine, 1e-12), 1.0)[:, None]
-    # Near a half turn sin θ carries no axis: scipy's conversion there.
-    wide = angle > 2.5
+    # At a half turn sin θ carries no axis: scipy's conversion there. Short of it the
+    # axis from sin θ · axis loses about 1e-16 / sin θ (random restarts start there often).
+    wide = (cosine < 0.0) & (sine < 1e-4)
     if wide.any():
         out[wide] = Rotation.from_matrix(error[wide]).as_rotvec()
     return out
