@@ -88,21 +88,23 @@ class Chain:
         velocity, both in the chain's root frame)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         count, joints = q.shape
-        origin_rotations, turn_sines, turn_cosines, joint_axes = self._turn_terms
+        origin_rotations, turn_sines, turn_cosines, offsets_axes = self._turn_terms
+        # origin · turn(q) = O + sin q · O·K + (1 − cos q) · O·K² (Rodrigues), K the
+        # axis's skew matrix: every joint's at once, then one product per joint.
+        locals_ = origin_rotations + np.sin(q)[..., None, None] * turn_sines \
+            + (1.0 - np.cos(q))[..., None, None] * turn_cosines            # (B, J, 3, 3)
         # Rotations and translations apart: 3×3 products are cheaper than 4×4 ones.
         rotation = np.broadcast_to(np.eye(3), (count, 3, 3))
         position = np.zeros((count, 3))
         axes_world = np.zeros((count, joints, 3))
         points = np.zeros((count, joints, 3))
-        sines, cosines = np.sin(q), 1.0 - np.cos(q)
         for k in range(joints):
-            position = position + rotation @ self.origins[k, :3, 3]
-            axes_world[:, k] = rotation @ joint_axes[k]
+            # The joint's origin offset and its axis, both in the frame before it.
+            moved = rotation @ offsets_axes[k]                             # (B, 3, 2)
+            position = position + moved[..., 0]
+            axes_world[:, k] = moved[..., 1]
             points[:, k] = position
-            # origin · turn(q) = O + sin q · O·K + (1 − cos q) · O·K² (Rodrigues), K the
-            # axis's skew matrix: one product per joint.
-            rotation = rotation @ (origin_rotations[k] + sines[:, k, None, None] * turn_sines[k]
-                                   + cosines[:, k, None, None] * turn_cosines[k])
+            rotation = rotation @ locals_[:, k]
         pose = np.zeros((count, 4, 4))
         pose[:, :3, :3] = rotation @ self.tip[:3, :3]
         pose[:, :3, 3] = position + rotation @ self.tip[:3, 3]
@@ -113,12 +115,14 @@ class Chain:
 
     @functools.cached_property
     def _turn_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per joint: the origin's rotation O, O·K and O·K² (K the axis's skew matrix)
-        and O·axis, the axis in the frame before the joint; (J, 3, 3) ×3 and (J, 3)."""
+        """Per joint: the origin's rotation O, O·K and O·K² (K the axis's skew matrix),
+        (J, 3, 3) each, and side by side the origin's offset and O·axis, the axis in the
+        frame before the joint, (J, 3, 2)."""
         rotations = self.origins[:, :3, :3]
         skews = np.array([_skew(axis) for axis in self.axes])
+        axes = np.einsum("jab,jb->ja", rotations, self.axes)
         return (rotations, rotations @ skews, rotations @ skews @ skews,
-                np.einsum("jab,jb->ja", rotations, self.axes))
+                np.stack([self.origins[:, :3, 3], axes], axis=-1))
 
     def solve(self, targets: np.ndarray, seeds: np.ndarray, iterations: int = 80,
               position_tolerance: float = 1e-5, angle_tolerance: float = 1e-4,
