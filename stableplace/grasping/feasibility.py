@@ -30,6 +30,7 @@ grasp → retreat to the approach pose.
 
 from __future__ import annotations
 
+import operator
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -88,23 +89,25 @@ class FeasibilityReport:
         return f"{len(self.solutions)} feasible" + (f" ({', '.join(parts)})" if parts else "")
 
 
-#: The last grasp lists' (poses, openings), by the ids of their grasps: a planner runs
-#: stages 1–2 of its one list for every type, roll, tilt and node. Each entry holds its
-#: grasps, so that no id is reused while it is cached.
-_ARRAYS: dict[tuple, tuple[list, np.ndarray, np.ndarray]] = {}
+#: The last grasp lists' (poses, openings): a planner runs stages 1–2 of its one list for
+#: every type, roll, tilt and node. Each entry holds a copy of its list, so that no id is
+#: reused while it is cached, and matches a list of the same objects in the same order.
+_ARRAYS: list[tuple[list, np.ndarray, np.ndarray]] = []
 
 
 def _grasp_arrays(grasps: list[Grasp]) -> tuple[np.ndarray, np.ndarray]:
     """(G, 4, 4) poses and (G,) pre-grasp openings of ``grasps`` (read only)."""
-    key = tuple(map(id, grasps))
-    if key not in _ARRAYS:
-        poses = np.array([g.pose for g in grasps]).reshape(-1, 4, 4)
-        openings = np.array([g.opening for g in grasps], dtype=float)
-        poses.flags.writeable = openings.flags.writeable = False
-        if len(_ARRAYS) >= 4:
-            _ARRAYS.pop(next(iter(_ARRAYS)))
-        _ARRAYS[key] = (list(grasps), poses, openings)
-    return _ARRAYS[key][1:]
+    for cached, poses, openings in _ARRAYS:
+        # Identity, element by element in C (hashing a tuple of ids cost more).
+        if len(cached) == len(grasps) and all(map(operator.is_, cached, grasps)):
+            return poses, openings
+    poses = np.array([g.pose for g in grasps]).reshape(-1, 4, 4)
+    openings = np.array([g.opening for g in grasps], dtype=float)
+    poses.flags.writeable = openings.flags.writeable = False
+    if len(_ARRAYS) >= 4:
+        _ARRAYS.pop(0)
+    _ARRAYS.append((list(grasps), poses, openings))
+    return poses, openings
 
 
 def approach_tilts(grasps: list[Grasp], rotation: np.ndarray) -> np.ndarray:
