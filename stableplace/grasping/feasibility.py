@@ -12,7 +12,7 @@ order (cheapest first, each stage counted in :class:`FeasibilityReport`):
    the grasp's width + 2 cm (:mod:`stableplace.grasping.hand`), stays above the table;
 3. inverse kinematics reaches the TCP pose within joint limits (all grasps of the pose in
    one numpy batch from HOME, random restarts for those it misses,
-   :meth:`Scene.solve_ik_batch`; every answer checked by PyBullet's forward kinematics),
+   :meth:`Scene.solve_ik_batch`; the grasp's answer checked by PyBullet's forward kinematics),
    to within ``grasp_tolerance`` (refined from its own answer when it lands farther:
    ``solve_ik`` accepts 5 mm);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle

@@ -8,9 +8,10 @@ base frame, metres and radians.
 
 Why: the planner's feasibility checks solve IK for hundreds of grasps per placement,
 one PyBullet call after another (3 calls of 100 iterations each per try). The batch here
-solves all of a placement's grasps in one loop of numpy steps; every answer is still
-checked by PyBullet's forward kinematics before it is used
-(:meth:`stableplace.sim.robot.Scene.solve_ik_batch`).
+solves all of a placement's grasps in one loop of numpy steps
+(:meth:`stableplace.sim.robot.Scene.solve_ik_batch`). Its forward kinematics agrees with
+PyBullet's to 1e-7 m (tests/test_kinematics.py); the planner checks each configuration it
+keeps in PyBullet (collisions, and the grasp's TCP against its target).
 """
 
 from __future__ import annotations

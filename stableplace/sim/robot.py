@@ -219,8 +219,9 @@ class Scene:
         each from its own seed ((B, 7) or one (7,)), then, for those it leaves unsolved,
         from ``restarts`` random configurations each (drawn with ``rng``): the numpy
         damped least squares of :mod:`stableplace.sim.kinematics`, each answer checked
-        like :meth:`solve_ik`'s (:meth:`reaches`). None where none converged. Leaves the
-        arm at the last answer checked."""
+        to 1e-5 m and 1e-4 rad by the chain's forward kinematics, which agrees with
+        PyBullet's to 1e-7 m (tests/test_kinematics.py), within the joint limits. None
+        where none converged. The arm's joint state is not changed."""
         from stableplace.sim.kinematics import panda_arm
         rotations, positions = np.asarray(rotations, float), np.asarray(positions, float)
         if len(rotations) == 0:
@@ -243,9 +244,10 @@ class Scene:
                 if hit[row].any():
                     solutions[index] = again[row, np.argmax(hit[row])]
                     converged[index] = True
-        return [q if ok and self.reaches(q, rotation, position) else None
-                for q, ok, rotation, position in zip(solutions, converged, rotations,
-                                                     positions)]
+        # No PyBullet check of each answer here: the callers set the arm to it for their
+        # collision checks, and the grasp's is checked against its target there
+        # (feasibility._precise).
+        return [q if ok else None for q, ok in zip(solutions, converged)]
 
     # -- collisions --------------------------------------------------------------------
     def set_obstacle(self, vertices) -> None:
