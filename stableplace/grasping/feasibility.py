@@ -184,7 +184,8 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
     batch = scene.solve_ik_batch(np.array([r for r, _ in targets]).reshape(-1, 3, 3),
                                  np.array([t for _, t in targets]).reshape(-1, 3), HOME,
                                  rng, restarts=config.ik_restarts)
-    held, colliding = [], []
+    held = []
+    seeds: list[np.ndarray] = []
     for index, (tcp_rotation, tcp), q_grasp in zip(indices, targets, batch):
         if q_grasp is None:
             report.rejected["IK failed"] += 1
@@ -194,28 +195,19 @@ def feasible_grasps(scene: Scene, grasps: list[Grasp], rotation: np.ndarray,
         if q_grasp is None:
             report.rejected["IK imprecise"] += 1
             continue
-        hit = scene.collision(bodies, config.object_margin, config.table_margin)
-        if hit is None:
-            held.append((index, tcp_rotation, tcp, q_grasp))
-        else:
-            colliding.append((index, tcp_rotation, tcp, q_grasp, hit.endswith("the table")))
-    raised, colliding = _raise_off_table(scene, grasps, colliding, config, bodies)
-    held += raised
-    seeds = [q for *_, q in held]
-    for index, tcp_rotation, tcp, q_grasp, _ in colliding:
-        # The arm is redundant: PyBullet's IK, pulled towards its seeds' posture, often
-        # finds a configuration of the same hand pose that stays clear.
-        scene.set_fingers(grasps[index].opening)
-        q_grasp = scene.solve_ik(tcp_rotation, tcp, rng, seeds=seeds[-1:], restarts=0)
-        if q_grasp is not None:
-            q_grasp = _precise(scene, tcp_rotation, tcp, q_grasp, rng, config.grasp_tolerance)
-        if q_grasp is None or scene.collision(bodies, config.object_margin,
-                                              config.table_margin) is not None:
-            report.rejected["arm collides at the grasp"] += 1
-            continue
+        if scene.collision(bodies, config.object_margin, config.table_margin) is not None:
+            # The arm is redundant: PyBullet's IK, pulled towards its seeds' posture,
+            # often finds a configuration of the same hand pose that stays clear.
+            q_grasp = scene.solve_ik(tcp_rotation, tcp, rng, seeds=seeds[-1:], restarts=0)
+            if q_grasp is not None:
+                q_grasp = _precise(scene, tcp_rotation, tcp, q_grasp, rng,
+                                   config.grasp_tolerance)
+            if q_grasp is None or scene.collision(bodies, config.object_margin,
+                                                  config.table_margin) is not None:
+                report.rejected["arm collides at the grasp"] += 1
+                continue
         seeds.append(q_grasp)
         held.append((index, tcp_rotation, tcp, q_grasp))
-    held.sort(key=lambda item: item[0])
     # Approach and lift poses of the grasps left, in one batch, each from its grasp's
     # configuration (so that the joint-space segment stays near the Cartesian one).
     approaches = [tcp - config.approach_distance * r[:, 2] for _, r, tcp, _ in held]
@@ -256,43 +248,6 @@ def _precise(scene: Scene, rotation: np.ndarray, position: np.ndarray, q: np.nda
         if q is None:
             return None
     return q if np.linalg.norm(scene.forward(q)[1] - position) <= tolerance else None
-
-
-#: m the TCP is raised by, in turn, where the grasp configuration touches the table (up
-#: to ``grasp_tolerance``): the fingers of a grasp low on the part pass the hand model
-#: (stage 2) but may come within PyBullet's ``table_margin`` of the table
-#: (:func:`_raise_off_table`).
-RAISES = (0.001, 0.003)
-
-
-def _raise_off_table(scene: Scene, grasps: list[Grasp], colliding: list, config:
-                     FeasibilityConfig, bodies: tuple) -> tuple[list, list]:
-    """Of ``colliding`` grasp configurations ((index, TCP rotation, TCP position, q,
-    whether it hits the table)), those that hit the table tried with the TCP raised by
-    each of :data:`RAISES` in turn (those within ``grasp_tolerance``), all in one batch
-    IK from their q per height. Returns the ones now clear, as (index, rotation,
-    position, q) with the raised q, and the rest of ``colliding``. The arm is left at the
-    last one checked."""
-    clear, pending = [], [item for item in colliding if item[4]]
-    rest = [item for item in colliding if not item[4]]
-    for height in RAISES:
-        if height > config.grasp_tolerance or not pending:
-            break
-        answers = scene.solve_ik_batch(
-            np.array([r for _, r, *_ in pending]).reshape(-1, 3, 3),
-            np.array([t + [0.0, 0.0, height] for _, _, t, *_ in pending]).reshape(-1, 3),
-            np.array([q for *_, q, _ in pending]).reshape(-1, 7))
-        still = []
-        for item, q_up in zip(pending, answers):
-            if q_up is not None:
-                scene.set_fingers(grasps[item[0]].opening)
-                scene.set_arm(q_up)
-                if scene.collision(bodies, config.object_margin, config.table_margin) is None:
-                    clear.append((*item[:3], q_up))
-                    continue
-            still.append(item)
-        pending = still
-    return clear, rest + pending
 
 
 def _nearby(scene: Scene, rotation: np.ndarray, position: np.ndarray, q_near: np.ndarray,
