@@ -17,9 +17,8 @@ order (cheapest first, each stage counted in :class:`FeasibilityReport`):
    ``solve_ik`` accepts 5 mm);
 4. the whole robot, fingers open likewise, is free of the table and of the object's obstacle
    (the convex hull of the observed cloud, :meth:`Scene.set_obstacle`); where the batch's
-   answer touches the table, the TCP raised by :data:`RAISES` (still within
-   ``grasp_tolerance``) gets a second try, and where it still collides, PyBullet's IK
-   (:meth:`Scene.solve_ik`, its posture pulled towards a clear solution's) a third;
+   answer collides, PyBullet's IK (:meth:`Scene.solve_ik`, its posture pulled towards the
+   previous solution) gets a second try;
 5. the approach pose (``approach_distance`` back along the approach) and the lift pose
    (``lift_height`` straight up) are reachable close to the grasp configuration and free of
    collisions, and the approach→grasp joint segment too.
