@@ -89,23 +89,18 @@ class Chain:
         velocity, both in the chain's root frame)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         count, joints = q.shape
-        origin_rotations, turn_sines, turn_cosines, offsets_axes = self._turn_terms
-        # origin · turn(q) = O + sin q · O·K + (1 − cos q) · O·K² (Rodrigues), K the
-        # axis's skew matrix: every joint's at once, then one product per joint.
-        locals_ = origin_rotations + np.sin(q)[..., None, None] * turn_sines \
-            + (1.0 - np.cos(q))[..., None, None] * turn_cosines            # (B, J, 3, 3)
         # Rotations and translations apart: 3×3 products are cheaper than 4×4 ones.
         rotation = np.broadcast_to(np.eye(3), (count, 3, 3))
         position = np.zeros((count, 3))
         axes_world = np.zeros((count, joints, 3))
         points = np.zeros((count, joints, 3))
         for k in range(joints):
-            # The joint's origin offset and its axis, both in the frame before it.
-            moved = rotation @ offsets_axes[k]                             # (B, 3, 2)
-            position = position + moved[..., 0]
-            axes_world[:, k] = moved[..., 1]
+            origin = self.origins[k]
+            position = position + rotation @ origin[:3, 3]
+            rotation = rotation @ origin[:3, :3]
+            axes_world[:, k] = rotation @ self.axes[k]
             points[:, k] = position
-            rotation = rotation @ locals_[:, k]
+            rotation = rotation @ _turns(self.axes[k], q[:, k])
         pose = np.zeros((count, 4, 4))
         pose[:, :3, :3] = rotation @ self.tip[:3, :3]
         pose[:, :3, 3] = position + rotation @ self.tip[:3, 3]
@@ -113,17 +108,6 @@ class Chain:
         linear = _cross(axes_world, pose[:, None, :3, 3] - points)
         jacobian = np.concatenate([linear, axes_world], axis=2).transpose(0, 2, 1)
         return pose, jacobian
-
-    @functools.cached_property
-    def _turn_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Per joint: the origin's rotation O, O·K and O·K² (K the axis's skew matrix),
-        (J, 3, 3) each, and side by side the origin's offset and O·axis, the axis in the
-        frame before the joint, (J, 3, 2)."""
-        rotations = self.origins[:, :3, :3]
-        skews = np.array([_skew(axis) for axis in self.axes])
-        axes = np.einsum("jab,jb->ja", rotations, self.axes)
-        return (rotations, rotations @ skews, rotations @ skews @ skews,
-                np.stack([self.origins[:, :3, 3], axes], axis=-1))
 
     def solve(self, targets: np.ndarray, seeds: np.ndarray, iterations: int = 80,
               position_tolerance: float = 1e-5, angle_tolerance: float = 1e-4,
@@ -149,13 +133,13 @@ class Chain:
             pose, jacobian = self.forward(q[active])
             error_position = targets[active, :3, 3] - pose[:, :3, 3]
             error_rotation = rotation_errors(targets[active, :3, :3], pose[:, :3, :3])
-            distance = np.sqrt(np.einsum("bk,bk->b", error_position, error_position))
-            angle = np.sqrt(np.einsum("bk,bk->b", error_rotation, error_rotation))
-            reached = (distance <= position_tolerance) & (angle <= angle_tolerance)
+            reached = (np.linalg.norm(error_position, axis=1) <= position_tolerance) & \
+                (np.linalg.norm(error_rotation, axis=1) <= angle_tolerance)
             done[active[reached]] = True
             # Rows pinned at a joint limit or out of reach stop shrinking their error:
             # they are dropped after ``patience`` iterations (they failed).
-            size = distance + 0.1 * angle
+            size = np.linalg.norm(error_position, axis=1) + 0.1 * np.linalg.norm(
+                error_rotation, axis=1)
             better = size < 0.99 * best[active]
             best[active] = np.minimum(best[active], size)
             stalled[active] = np.where(better, 0, stalled[active] + 1)
@@ -180,15 +164,10 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
-def _skew(axis: np.ndarray) -> np.ndarray:
-    """The 3×3 matrix K with K·v = axis × v."""
-    return np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
-                     [-axis[1], axis[0], 0.0]])
-
-
 def _turns(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """(B, 3, 3) rotations by ``angles`` (B,) about one unit ``axis`` (Rodrigues)."""
-    skew = _skew(axis)
+    skew = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
+                     [-axis[1], axis[0], 0.0]])
     sin, cos = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
     return np.eye(3) + sin * skew + (1.0 - cos) * (skew @ skew)
 
@@ -203,9 +182,8 @@ def rotation_errors(targets: np.ndarray, current: np.ndarray) -> np.ndarray:
     sine = np.linalg.norm(vee, axis=1)
     angle = np.arctan2(sine, cosine)          # arccos loses the small angles
     out = vee * np.where(sine > 1e-9, angle / np.maximum(sine, 1e-12), 1.0)[:, None]
-    # At a half turn sin θ carries no axis: scipy's conversion there. Short of it the
-    # axis from sin θ · axis loses about 1e-16 / sin θ (random restarts start there often).
-    wide = (cosine < 0.0) & (sine < 1e-4)
+    # Near a half turn sin θ carries no axis: scipy's conversion there.
+    wide = angle > 2.5
     if wide.any():
         out[wide] = Rotation.from_matrix(error[wide]).as_rotvec()
     return out
