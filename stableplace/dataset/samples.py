@@ -104,7 +104,12 @@ def refiner_sample(record: ObjectRecord, rng: np.random.Generator, points: int =
             "plane": plane_vector(*contacts).astype(np.float32)}
 
 
-def table_points(cloud_xy: np.ndarray, side: int = 16, margin: float = 0.2) -> np.ndarray:
+#: D's table grid extends the object's footprint by this share of its larger side.
+TABLE_MARGIN = 0.2
+
+
+def table_points(cloud_xy: np.ndarray, side: int = 16, margin: float = TABLE_MARGIN
+                 ) -> np.ndarray:
     """A ``side``×``side`` grid on z = 0 under the object's footprint, grown by ``margin``."""
     low, high = cloud_xy.min(axis=0), cloud_xy.max(axis=0)
     pad = margin * (high - low).max()
@@ -128,6 +133,38 @@ def placed_input(object_points: np.ndarray, plane_side: int = 16) -> np.ndarray:
     xyz = np.concatenate([shifted, table]) / radius
     indicator = np.r_[np.ones(len(shifted)), np.zeros(len(table))]
     return np.c_[xyz, indicator]
+
+
+def placed_inputs(object_points: np.ndarray, plane_side: int = 16) -> np.ndarray:
+    """:func:`placed_input` of M clouds at once: (M, N, 3) → (M, N + side², 4) float64.
+
+    The same operations in the same order, batched, so the result equals
+    :func:`placed_input` of each cloud bit for bit (tests/test_predict_batched.py). That
+    matters: D's farthest point sampling over the regular table grid meets near-ties that
+    a change in the last bit of the input can break the other way, and D's score moves
+    with the sample (docs/experiments/2026-12-22-prediction-speed.md).
+    """
+    if object_points.ndim != 3 or object_points.shape[-1] != 3:
+        raise ValueError(f"object_points must have shape (M, N, 3), got "
+                         f"{object_points.shape}")
+    count, points, _ = object_points.shape
+    centroid = object_points.mean(axis=1, keepdims=True)                        # (M, 1, 3)
+    radius = np.linalg.norm(object_points - centroid, axis=2).max(axis=1)       # (M,)
+    # The reference subtracts a list of Python floats: float64 from here on.
+    offset = np.concatenate([centroid[..., :2].astype(np.float64), np.zeros((count, 1, 1))],
+                            axis=-1)
+    shifted = object_points - offset
+    low, high = shifted[..., :2].min(axis=1), shifted[..., :2].max(axis=1)      # (M, 2)
+    pad = TABLE_MARGIN * (high - low).max(axis=1)
+    xs = np.linspace(low[:, 0] - pad, high[:, 0] + pad, plane_side, axis=-1)   # (M, side)
+    ys = np.linspace(low[:, 1] - pad, high[:, 1] + pad, plane_side, axis=-1)
+    table = np.zeros((count, plane_side, plane_side, 3))
+    table[..., 0] = xs[:, :, None]          # x along the grid's first index, as meshgrid "ij"
+    table[..., 1] = ys[:, None, :]
+    xyz = np.concatenate([shifted, table.reshape(count, -1, 3)], axis=1) / radius[:, None, None]
+    indicator = np.zeros((count, xyz.shape[1], 1))
+    indicator[:, :points] = 1.0
+    return np.concatenate([xyz, indicator], axis=-1)
 
 
 def labelled_pick(record: ObjectRecord, rng: np.random.Generator, refined_share: float,

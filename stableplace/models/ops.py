@@ -191,6 +191,8 @@ def ball_query(
         found = torch.cat([found, sentinels], dim=-1)
     hit = found < count  # a prefix of each row, since keys come sorted
     padded = torch.where(hit, found, found[..., :1])
+    if bool(hit[..., 0].all()):   # no empty ball (always so for centres taken from xyz)
+        return padded
     nearest = distances.argmin(-1, keepdim=True)  # (B, S, 1)
     return torch.where(hit[..., :1], padded, nearest.expand_as(padded))
 

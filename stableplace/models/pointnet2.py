@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from stableplace.models.inference import PointwiseMLP
 from stableplace.models.ops import (
     ball_query,
     farthest_point_sample,
@@ -99,17 +100,21 @@ class SetAbstraction(nn.Module):
         xyz: torch.Tensor,
         features: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        rigid: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, N, 3) points, (B, N, C) features or None -> (B, S, 3) centroids, (B, S, C') features.
 
         ``generator`` gives farthest point sampling a random start per batch item; without it
-        the start is point 0 and the output is deterministic.
+        the start is point 0 and the output is deterministic. ``rigid``: the batch items are
+        rigid motions of one cloud (see :meth:`PointNet2PerPoint.forward`).
         """
         _check_features(features, xyz, self.in_channels, "features")
         if self.group_all:
             new_xyz, grouped = self._group_all(xyz, features)
         else:
-            new_xyz, grouped = self._group_balls(xyz, features, generator)
+            new_xyz, grouped = self._group_balls(xyz, features, generator, rigid)
+        if isinstance(self.mlp, PointwiseMLP):   # a prediction copy (models.inference)
+            return new_xyz, self.mlp.max_over(grouped, dim=2)
         # The permuted view is already channels-last in memory, which the 1x1 convolutions
         # take as it is; making it contiguous measured slower.
         encoded = self.mlp(grouped.permute(0, 3, 1, 2))  # (B, C', S, K)
@@ -118,12 +123,18 @@ class SetAbstraction(nn.Module):
         return new_xyz, encoded.max(dim=-1).values.transpose(1, 2)
 
     def _group_balls(
-        self, xyz: torch.Tensor, features: torch.Tensor | None, generator: torch.Generator | None
+        self, xyz: torch.Tensor, features: torch.Tensor | None,
+        generator: torch.Generator | None, rigid: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Centroids (B, S, 3) and grouped offsets + features (B, S, K, 3 + C)."""
-        centroid_idx = farthest_point_sample(xyz, self.npoint, generator=generator)
-        new_xyz = gather_points(xyz, centroid_idx)
-        neighbour_idx = ball_query(self.radius, self.nsample, xyz, new_xyz)
+        if rigid and generator is not None:
+            raise ValueError("rigid batches share item 0's samples: give no generator")
+        # Sampling and balls depend on distances alone, which a rigid motion keeps.
+        sampled = xyz[:1] if rigid else xyz
+        centroid_idx = farthest_point_sample(sampled, self.npoint, generator=generator)
+        new_xyz = gather_points(xyz, centroid_idx.expand(len(xyz), -1))
+        neighbour_idx = ball_query(self.radius, self.nsample, sampled, new_xyz[:len(sampled)])
+        neighbour_idx = neighbour_idx.expand(len(xyz), -1, -1)
         # Offsets are not divided by the radius: the original leaves them unnormalised.
         grouped = group_points(xyz, neighbour_idx) - new_xyz[:, :, None, :]
         if features is not None:
@@ -161,9 +172,17 @@ class FeaturePropagation(nn.Module):
         xyz_coarse: torch.Tensor,
         features_fine: torch.Tensor | None,
         features_coarse: torch.Tensor,
+        rigid: bool = False,
     ) -> torch.Tensor:
-        """(B, n, 3), (B, m, 3), (B, n, C1) or None, (B, m, C2) -> (B, n, C')."""
-        dist, idx = three_nn(xyz_fine, xyz_coarse)
+        """(B, n, 3), (B, m, 3), (B, n, C1) or None, (B, m, C2) -> (B, n, C').
+
+        ``rigid``: the batch items are rigid motions of one cloud, so item 0's neighbours
+        and weights serve all of them (:meth:`PointNet2PerPoint.forward`)."""
+        if rigid:
+            dist, idx = three_nn(xyz_fine[:1], xyz_coarse[:1])
+            dist, idx = (t.expand(len(xyz_fine), -1, -1) for t in (dist, idx))
+        else:
+            dist, idx = three_nn(xyz_fine, xyz_coarse)
         joined = three_interpolate(features_coarse, idx, inverse_distance_weights(dist))
         if features_fine is not None:
             joined = torch.cat([joined, features_fine], dim=-1)
@@ -311,17 +330,27 @@ class PointNet2PerPoint(nn.Module):
         xyz: torch.Tensor,
         features: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        rigid: bool = False,
     ) -> torch.Tensor:
-        """(B, N, 3) points and (B, N, C) features or None -> (B, N, F) per-point features."""
+        """(B, N, 3) points and (B, N, C) features or None -> (B, N, F) per-point features.
+
+        ``rigid``: the batch items are rigid motions of one cloud (point i of every item is
+        the same point moved). Farthest point sampling, ball queries and the interpolation's
+        neighbours depend only on distances between points, so they are computed once, on
+        item 0, and used for every item: the same function, up to the float rounding of
+        distances that ties or radius borders can turn (checked on a real cloud in
+        tests/test_predict_batched.py), at a fraction of the cost.
+        """
         _check_features(features, xyz, self.in_channels, "features")
         finest_skip = xyz if features is None else torch.cat([xyz, features], dim=-1)
         level_xyz, level_features = [xyz], [finest_skip]
         current = features
         for level in self.down:
-            new_xyz, current = level(level_xyz[-1], current, generator)
+            new_xyz, current = level(level_xyz[-1], current, generator, rigid)
             level_xyz.append(new_xyz)
             level_features.append(current)
         for step, level in enumerate(self.up):
             fine = len(self.down) - 1 - step
-            current = level(level_xyz[fine], level_xyz[fine + 1], level_features[fine], current)
+            current = level(level_xyz[fine], level_xyz[fine + 1], level_features[fine], current,
+                            rigid)
         return current

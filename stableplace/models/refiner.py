@@ -41,6 +41,8 @@ class PlacementRefiner(nn.Module):
         self.head = nn.Sequential(shared_mlp_1d(self.backbone.out_channels, widths),
                                   nn.Conv1d(widths[-1], 3, kernel_size=1))
 
-    def forward(self, points: torch.Tensor) -> torch.Tensor:
-        features = self.backbone(points)                        # (B, N, F)
+    def forward(self, points: torch.Tensor, rigid: bool = False) -> torch.Tensor:
+        """``rigid``: the batch items are rigid motions of one cloud, as G's orientations of
+        the observed cloud are (:meth:`PointNet2PerPoint.forward`)."""
+        features = self.backbone(points, rigid=rigid)           # (B, N, F)
         return self.head(features.transpose(1, 2)).transpose(1, 2)

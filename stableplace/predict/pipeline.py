@@ -25,12 +25,18 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from stableplace.dataset.samples import choose_points, placed_input
+from stableplace.dataset.samples import choose_points, placed_inputs
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.stable_poses import HullPose, cloud_hull_poses
+from stableplace.models.inference import for_inference
 from stableplace.models.losses import refined_plane_vector
-from stableplace.predict.config import BATCH_SIZE, RESCUE_SEPARATION_DEG, PredictConfig
+from stableplace.predict.config import (
+    REFINE_BATCH,
+    RESCUE_SEPARATION_DEG,
+    SCORE_BATCH,
+    PredictConfig,
+)
 from stableplace.predict.filters import (
     agrees_with_cloud_hull,
     prefer_higher_score,
@@ -104,6 +110,7 @@ class Pipeline:
         self.refine = refine
         self._generate = generate
         self._score = score
+        self._folded: dict[str, tuple[torch.nn.Module, torch.nn.Module]] = {}
 
     # -- the stages, in order ------------------------------------------------------------
 
@@ -143,9 +150,8 @@ class Pipeline:
         the pipeline's setting)."""
         turned = points[None] @ rotations.transpose(1, 2)                     # P_g
         if self.refine if refine is None else refine:
-            plane = torch.cat([refined_plane_vector(chunk, self.stages.refiner(chunk))
-                               for chunk in turned.split(BATCH_SIZE)])
-            plane = limit_correction(plane, turned, self.config.max_correction_deg)
+            plane = limit_correction(self.refined_planes(turned), turned,
+                                     self.config.max_correction_deg)
         else:  # the turned cloud keeps its orientation
             plane = lowest_point_plane(turned)
         placed, align, translation = align_plane_to_table(turned, plane)
@@ -153,15 +159,34 @@ class Pipeline:
         return align @ rotations, translation, placed
 
     @torch.no_grad()
+    def refined_planes(self, turned: torch.Tensor) -> torch.Tensor:
+        """R's plane vectors v_R (M, 3) of (M, N, 3) turned copies of one normalised cloud.
+
+        The copies are rotations of one cloud, so R samples and groups them once
+        (``rigid``, :meth:`stableplace.models.pointnet2.PointNet2PerPoint.forward`)."""
+        refiner = self._network("refiner")
+        return torch.cat([refined_plane_vector(chunk, refiner(chunk, rigid=True))
+                          for chunk in turned.split(REFINE_BATCH)])
+
+    @torch.no_grad()
     def score(self, placed: torch.Tensor) -> torch.Tensor:
         """s_D (M,) of placed clouds (M, N, 3), or the injected scorer's."""
         if self._score is not None:
             return self._score(placed)
-        inputs = torch.stack([torch.as_tensor(placed_input(cloud, self.stages.plane_side),
-                                              dtype=torch.float32)
-                              for cloud in placed.cpu().numpy()]).to(self.device)
-        model = self.stages.discriminator
-        return torch.cat([model.score(model(chunk)) for chunk in inputs.split(BATCH_SIZE)])
+        inputs = torch.as_tensor(placed_inputs(placed.cpu().numpy(), self.stages.plane_side),
+                                 dtype=torch.float32).to(self.device)
+        model = self._network("discriminator")
+        return torch.cat([model.score(model(chunk)) for chunk in inputs.split(SCORE_BATCH)])
+
+    def _network(self, role: str) -> torch.nn.Module:
+        """The prediction copy (:func:`stableplace.models.inference.for_inference`) of
+        ``stages.<role>``, made on first use and again if the stage is replaced."""
+        network = getattr(self.stages, role)
+        source, folded = self._folded.get(role, (None, None))
+        if source is not network:
+            folded = for_inference(network)
+            self._folded[role] = (network, folded)
+        return folded
 
     def hull_poses(self, points: np.ndarray, centroid: np.ndarray) -> list[HullPose]:
         """The cloud hull's stable poses, if the agreement or the proposals use them."""
@@ -178,19 +203,33 @@ class Pipeline:
         The hull's faces are the shape's candidate rests G may miss (it puts most outputs
         on the observed type); D still decides.
         """
+        placed = self._hull_placed(inputs, poses)
+        return [] if placed is None else self._hull_placements(*placed, self.score(placed[3]),
+                                                               inputs)
+
+    def _hull_placed(self, inputs: NormalisedInput, poses: list[HullPose]
+                     ) -> tuple[torch.Tensor, ...] | None:
+        """(rotations, total rotations, translations, placed clouds) of the hull proposals
+        (:meth:`hull_candidates`), or None for none."""
         poses = poses[:max(self.config.hull_proposals, 0)]
         if not poses:
-            return []
+            return None
         rotations = torch.as_tensor(np.stack([pose.rotation for pose in poses]),
                                     dtype=torch.float32, device=inputs.points.device)
-        total, translation, placed = self.place(inputs.points, rotations, refine=False)
-        out = self.placements(rotations, total, translation, self.score(placed), inputs)
+        return (rotations, *self.place(inputs.points, rotations, refine=False))
+
+    def _hull_placements(self, rotations, total, translation, placed, scores,
+                         inputs: NormalisedInput) -> list[Placement]:
+        out = self.placements(rotations, total, translation, scores, inputs)
         for placement in out:
             placement.origin = "hull"
         return out
 
     def candidates(self, cloud: PointCloud) -> Candidates:
-        """Stages 1–5: every placement D scores for ``cloud``, with the timings."""
+        """Stages 1–5: every placement D scores for ``cloud``, with the timings.
+
+        D scores all of them in one pass: R's refinements, G's own orientations where
+        they differ from those, and the hull proposals."""
         timings: dict[str, float] = {}
         with _timed(timings, "generate"):
             inputs = self.normalised_input(cloud)
@@ -198,19 +237,31 @@ class Pipeline:
             distinct = self.distinct(raw)
         with _timed(timings, "refine"):
             total, translation, placed = self.place(inputs.points, distinct)
-        with _timed(timings, "discriminate"):
-            scores = self.score(placed)
+            plain = None
             if self.refine and self.config.unrefined_when_preferred:
                 # G's own orientation replaces R's refinement where D scores it higher.
-                plain_total, plain_translation, plain_placed = self.place(
-                    inputs.points, distinct, refine=False)
-                total, translation, scores = prefer_higher_score(
-                    (total, translation, scores),
-                    (plain_total, plain_translation, self.score(plain_placed)))
+                plain = self.place(inputs.points, distinct, refine=False)
         with _timed(timings, "hull"):
-            generated = self.placements(distinct, total, translation, scores, inputs)
             poses = self.hull_poses(cloud.points, inputs.centroid)
-            hull = self.hull_candidates(inputs, poses)
+            hull = self._hull_placed(inputs, poses)
+        with _timed(timings, "discriminate"):
+            clouds = [placed]
+            if plain is not None:
+                # Where R's tilt was refused (limit_correction) both are the same cloud.
+                differs = (plain[2] != placed).flatten(1).any(dim=1)
+                clouds.append(plain[2][differs])
+            if hull is not None:
+                clouds.append(hull[3])
+            scores = self.score(torch.cat(clouds)).split([len(c) for c in clouds])
+            refined_scores = scores[0]
+            if plain is not None:
+                plain_scores = refined_scores.clone()
+                plain_scores[differs] = scores[1]
+                total, translation, refined_scores = prefer_higher_score(
+                    (total, translation, refined_scores),
+                    (plain[0], plain[1], plain_scores))
+            generated = self.placements(distinct, total, translation, refined_scores, inputs)
+            hull = [] if hull is None else self._hull_placements(*hull, scores[-1], inputs)
         return Candidates(inputs, raw, generated, hull, poses, timings)
 
     def predict(self, cloud: PointCloud) -> Prediction:
