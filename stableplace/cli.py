@@ -19,6 +19,7 @@ from typing import Literal, Optional
 import typer
 
 from stableplace import __version__
+from stableplace.console import status
 from stableplace.errors import StableplaceError
 from stableplace.io import check_output_file, check_output_folder
 from stableplace.objects.spec import split_list
@@ -106,6 +107,10 @@ def objects_make(category: str = typer.Argument(..., help="Catalog category, e.g
 def _workers_option():
     return typer.Option(1, help="Worker processes (with --executor ray: CPUs of the local "
                                 "Ray instance).")
+
+
+def _threads_option(zero: str = "the cores free now: usable cores less the load average"):
+    return typer.Option(0, help=f"CPU threads for torch (0: {zero}).")
 
 
 def _executor_option():
@@ -283,15 +288,18 @@ def observe_command(
     offset = None if beside_offset is None else _numbers(beside_offset, "X,Y",
                                                          "--beside-offset")
     noise = depth_noise or old_noise
-    if out is not None:
-        cloud, pose = observe(source, placement, views=views, noise=noise, seed=seed,
-                              scale=scale)
-        if world is not None:
-            cloud, pose = cloud.transformed(world.rotation, world.translation), world @ pose
+    with status(f"observing {source} with {views} cameras"):
+        if out is not None:
+            cloud, pose = observe(source, placement, views=views, noise=noise, seed=seed,
+                                  scale=scale)
+            if world is not None:
+                cloud, pose = (cloud.transformed(world.rotation, world.translation),
+                               world @ pose)
+        if frames is not None:
+            _, pose = observe_frames(source, frames, placement, views=views, noise=noise,
+                                     seed=seed, scale=scale, beside=beside,
+                                     beside_offset=offset, table_pose=world)
     if frames is not None:
-        _, pose = observe_frames(source, frames, placement, views=views, noise=noise,
-                                 seed=seed, scale=scale, beside=beside,
-                                 beside_offset=offset, table_pose=world)
         typer.echo(f"{views} depth frames -> {frames}")
     if out is not None:
         write_cloud(cloud, out)
@@ -333,7 +341,8 @@ def fuse_command(
     check_output_file(out)
     given = {name: value for name, value in (("voxel_size", voxel_size),
                                               ("max_depth", max_depth)) if value is not None}
-    cloud = fuse(frames, **given)
+    with status(f"fusing {frames}"):
+        cloud = fuse(frames, **given)
     write_cloud(cloud, out)
     typer.echo(f"{len(cloud)} points -> {out}")
 
@@ -361,8 +370,9 @@ def segment_command(
     if table_out is not None:
         check_output_file(table_out, "--table-out")
     point = None if near is None else _numbers(near, "X,Y,Z", "--near")
-    cloud = read_cloud(scene)
-    result = segment(cloud, near=point)
+    with status(f"segmenting {scene}", quiet=as_json):
+        cloud = read_cloud(scene)
+        result = segment(cloud, near=point)
     data = {"input": str(scene), "output": str(out), **result.to_dict()}
     write_cloud(result.object_cloud, out)
     if table_out is not None:
@@ -407,6 +417,7 @@ def predict_command(
         seed: int = typer.Option(0, help="Seed of the observation and the noises."),
         scale: float = typer.Option(1.0, help="Mesh scale (0.001 for millimetres)."),
         report: Optional[Path] = typer.Option(None, help="Also write an HTML report here."),
+        threads: int = _threads_option(),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON.")):
     """Predict stable placements from a point cloud (or an observed mesh)."""
     from stableplace.geometry.cloud_io import CLOUD_SUFFIXES, read_cloud
@@ -414,39 +425,46 @@ def predict_command(
     from stableplace.predict import PredictConfig
     from stableplace.predict import verify as verify_placements
     from stableplace.predict.api import predict_placements
+    from stableplace.threads import use_threads
     from stableplace.weights import load_pipeline
     _check_positive(noises=noises)
     near_point = None if near is None else _numbers(near, "X,Y,Z", "--near")
     for path in (out, report):
         if path is not None:
             check_output_file(path, "-o" if path is out else "--report")
+    use_threads(threads)
     obj = pose_in = None
-    if source.suffix.lower() in CLOUD_SUFFIXES:
-        if verify:
-            raise StableplaceError("--verify needs a mesh or URDF input (a cloud has no "
-                                   "shape to simulate)")
-        cloud = read_cloud(source)
-    else:
-        if segment or near is not None:
-            raise StableplaceError("--segment and --near take a scene cloud, not a mesh")
-        from stableplace.objects.spec import resolve_object
-        from stableplace.observation import observe
-        obj = resolve_object(source, scale)
-        cloud, pose_in = observe(obj, seed=seed)
-    result = predict_placements(cloud, segment, near_point, load_pipeline(weights),
-                                PredictConfig(noises=noises, seed=seed,
-                                              score_threshold=threshold),
-                                observation_pose=pose_in, hint="--segment")
-    prediction = result.prediction
-    data = result.to_dict(str(source))
-    stable = None
-    if verify and obj is not None:
-        stable = verify_placements(obj, prediction, pose_in)
-        for entry, ok in zip(data["placements"], stable):
-            entry["stable"] = bool(ok)
-    if report is not None:
-        _write_predict_report(report, source, PointCloud(result.object_points), prediction,
-                              obj, pose_in, stable)
+    with status(f"reading {source}", quiet=as_json) as line:
+        if source.suffix.lower() in CLOUD_SUFFIXES:
+            if verify:
+                raise StableplaceError("--verify needs a mesh or URDF input (a cloud has no "
+                                       "shape to simulate)")
+            cloud = read_cloud(source)
+        else:
+            if segment or near is not None:
+                raise StableplaceError("--segment and --near take a scene cloud, not a mesh")
+            from stableplace.objects.spec import resolve_object
+            from stableplace.observation import observe
+            line.update(f"observing {source}")
+            obj = resolve_object(source, scale)
+            cloud, pose_in = observe(obj, seed=seed)
+        line.update(f"predicting placements ({noises} noises)")
+        result = predict_placements(cloud, segment, near_point, load_pipeline(weights),
+                                    PredictConfig(noises=noises, seed=seed,
+                                                  score_threshold=threshold),
+                                    observation_pose=pose_in, hint="--segment")
+        prediction = result.prediction
+        data = result.to_dict(str(source))
+        stable = None
+        if verify and obj is not None:
+            line.update(f"re-simulating {len(prediction.placements)} placements")
+            stable = verify_placements(obj, prediction, pose_in)
+            for entry, ok in zip(data["placements"], stable):
+                entry["stable"] = bool(ok)
+        if report is not None:
+            line.update(f"writing {report}")
+            _write_predict_report(report, source, PointCloud(result.object_points),
+                                  prediction, obj, pose_in, stable)
     if out is not None:
         from stableplace.io import write_json_atomic
         write_json_atomic(out, data)
@@ -503,6 +521,8 @@ def evaluate_command(
         workers: int = _workers_option(),
         executor: ExecutorKind = _executor_option(),
         address: Optional[str] = _address_option(),
+        threads: int = _threads_option("the cores free now, shared among the "
+                                       "workers"),
         quiet: bool = typer.Option(False, help="No progress bars."),
         as_json: bool = typer.Option(False, "--json", help="Print the averages as JSON."),
         old_per_category: Optional[int] = _alias("--objects-per-category", "--per-category")):
@@ -516,13 +536,16 @@ def evaluate_command(
     _check_positive(select=select, noises=noises, workers=workers, per_category=per_category)
     if hull_proposals is not None and hull_proposals < 0:
         raise StableplaceError("--hull-proposals must be 0 or more")
+    from stableplace.threads import resolve_threads
+    resolve_threads(threads)           # a bad --threads fails now, not after the ground truth
     run_on = Executor(executor, workers, address)
     check_output_folder(out)
     records = ground_truth(split_list(objects), out / "ground_truth", per_category,
                            executor=run_on, show_progress=not quiet)
     config = EvaluationConfig(tuple(chosen), select, noises, seed,
                               str(weights) if weights else None, hull_proposals)
-    results = evaluate_objects(records, config, out, run_on, show_progress=not quiet)
+    results = evaluate_objects(records, config, out, run_on, show_progress=not quiet,
+                               threads=threads)
     summary = write_report(results, chosen, out, {**config.__dict__, "methods": chosen})
     averages = {m: {"accuracy": v["accuracy"], "diversity": v["diversity"]}
                 for m, v in summary["methods"].items()}
@@ -650,8 +673,7 @@ def regrasp_command(
         mesh_pose: Optional[Path] = typer.Option(None, help="Cloud input: JSON pose of "
                                                             "--mesh at observation, in the "
                                                             "cloud's frame."),
-        threads: int = typer.Option(1, help="CPU threads for torch's prediction (0: "
-                                            "torch's default)."),
+        threads: int = _threads_option(),
         as_json: bool = typer.Option(False, "--json", help="Print the plan JSON.")):
     """Plan (and execute) a regrasp with the Panda from the object's observed cloud."""
     from stableplace.regrasp.run import regrasp_object
@@ -664,11 +686,14 @@ def regrasp_command(
     for path in (out, report):
         if path is not None:
             check_output_file(path, "-o" if path is out else "--report")
-    data = regrasp_object(source, goal=goal, execute=execute, gui=gui, placements=placements,
-                          noises=noises, seed=seed, scale=scale, out=out, report=report,
-                          convex_pieces=convex_pieces, tilted_releases=tilted_releases,
-                          base=base_values, mesh=mesh, mesh_pose=mesh_pose,
-                          segment=segment, near=near_point, threads=threads)
+    doing = "predicting, planning" + (" and executing" if execute else "")
+    with status(f"regrasp {source}: {doing}", quiet=as_json):
+        data = regrasp_object(source, goal=goal, execute=execute, gui=gui,
+                              placements=placements, noises=noises, seed=seed, scale=scale,
+                              out=out, report=report, convex_pieces=convex_pieces,
+                              tilted_releases=tilted_releases, base=base_values, mesh=mesh,
+                              mesh_pose=mesh_pose, segment=segment, near=near_point,
+                              threads=threads)
     if as_json:
         _print_json(data)
     else:

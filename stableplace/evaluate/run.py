@@ -23,6 +23,7 @@ from stableplace.evaluate.methods import MethodRunner, prediction_config
 from stableplace.io import write_json_atomic
 from stableplace.parallel import Executor, run_tasks
 from stableplace.seeding import object_rng
+from stableplace.threads import resolve_threads, use_threads
 
 #: Labelled refined placements per object for the precision–recall curves of D and D_PN2
 #: (the paper uses 2,000 over 99 objects).
@@ -113,9 +114,8 @@ def _missing_methods(out: Path, name: str, methods: tuple[str, ...]) -> list[str
 _WORKER: dict = {}
 
 
-def _worker_init(config: EvaluationConfig) -> None:
-    import torch
-    torch.set_num_threads(1)
+def _worker_init(config: EvaluationConfig, threads: int = 1) -> None:
+    use_threads(threads)
     _WORKER["runner"] = MethodRunner(list(config.methods), _weights(config),
                                      prediction_config(config.noises, config.seed,
                                                        config.hull_proposals),
@@ -139,13 +139,17 @@ def _save_result(out: Path, result: dict) -> None:
 
 
 def evaluate_objects(records: list[ObjectRecord], config: EvaluationConfig, out: Path,
-                     executor: Executor = Executor(), show_progress: bool = True
-                     ) -> list[dict]:
+                     executor: Executor = Executor(), show_progress: bool = True,
+                     threads: int = 1) -> list[dict]:
     """Evaluate every record not yet finished in ``out``; return all per-object results.
 
     Workers (:mod:`stableplace.parallel`) predict and simulate; this process writes each
-    object's result file atomically as it arrives.
+    object's result file atomically as it arrives. ``threads``: torch's threads in each
+    worker (0: the free cores shared among the workers, :func:`stableplace.threads.
+    resolve_threads`; one for Ray tasks, which ask for one CPU each).
     """
+    threads = (1 if executor.kind == "ray" and threads == 0
+               else resolve_threads(threads, executor.workers))
     out = Path(out)
     (out / "objects").mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", asdict(config))
@@ -155,7 +159,7 @@ def evaluate_objects(records: list[ObjectRecord], config: EvaluationConfig, out:
                desc="evaluate", disable=not show_progress)
     try:
         for result in run_tasks(_evaluate_in_worker, todo, executor,
-                                initializer=_worker_init, initargs=(config,)):
+                                initializer=_worker_init, initargs=(config, threads)):
             _save_result(out, result)
             bar.update(1)
     finally:

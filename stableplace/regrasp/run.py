@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from stableplace.errors import StableplaceError
+from stableplace.threads import use_threads
 
 
 def regrasp_object(source, goal="flip", execute=False, gui=False, placements="predicted",
@@ -14,7 +15,7 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
                    report: Path | None = None, convex_pieces: bool = True,
                    tilted_releases: bool = True, base=None, mesh: Path | None = None,
                    mesh_pose: Path | None = None, segment: bool = False, near=None,
-                   threads: int = 1) -> dict:
+                   threads: int = 0) -> dict:
     """``regrasp SOURCE``: a cloud file (:func:`~stableplace.geometry.cloud_io.
     is_cloud_file`) is planned from as it is (:func:`~stableplace.regrasp.cloud_plan.
     regrasp_cloud`; ``mesh`` and ``mesh_pose``, files, are the real part to execute
@@ -23,8 +24,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     the cloud is a scene, cut down to its object first (``near``: a point (3,) near it,
     input frame; :func:`stableplace.predict.api.object_cloud`), and the plan's poses are
     written in the input frame too; without it, a cloud that still holds a table plane
-    is refused. ``threads``: torch's CPU threads for the prediction (0: torch's default,
-    one per core)."""
+    is refused. ``threads``: torch's CPU threads for the prediction (0: the cores free
+    now, :func:`stableplace.threads.resolve_threads`)."""
     from stableplace.geometry.cloud_io import is_cloud_file, read_cloud
     from stableplace.io import write_json_atomic
     from stableplace.objects.spec import resolve_object
@@ -41,13 +42,9 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     # Argument errors first, before seconds of observing and predicting.
     check_placement_source(placements)
     check_goal(goal)
-    if threads < 0:
-        raise StableplaceError(f"--threads must be 0 or more, got {threads}")
-    if threads > 0:
-        # One thread by default: the prediction's many small tensor operations gain
-        # little from a second core and lose a lot when another job holds it
-        # (docs/regrasp.md, where the time goes).
-        _set_threads(threads)
+    # The cores free now by default: a second thread helps R and D, one that another job
+    # holds costs more than it gives (stableplace.threads).
+    use_threads(threads)
     recorder = None
     if is_cloud_file(source):
         if report is not None:
@@ -100,13 +97,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
     return data
 
 
-def _set_threads(count: int) -> None:
-    import torch
-    torch.set_num_threads(count)
-
-
 def _one_thread() -> None:
-    _set_threads(1)
+    use_threads(1)
 
 
 def _regrasp_tasks(obj, seed: list[int], config) -> list[dict]:
