@@ -6,8 +6,8 @@ follows; :func:`for_inference` returns such a copy, which computes the same func
 to float rounding (about 1e-6 relative) with one pass over each activation instead of
 three (convolution, normalisation, activation). Shared MLPs made of 1×1 convolutions
 (PointNet++'s, the heads') become :class:`PointwiseMLP`: matrix products on channel-last
-memory, which is how their inputs are laid out already, instead of convolutions; the
-remaining 2D convolutions' weights are stored channel-last too.
+memory, which is how their inputs are laid out already, instead of convolutions. Set
+abstractions group and encode :data:`GROUP_CHUNK` batch items at a time.
 
 The copy is for inference only: it has no batch norms left to train, and the original
 network (whose state dict the weights files hold) is not changed.
@@ -21,83 +21,22 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval, fuse_linear_bn_eval
 
+from stableplace.models.pointnet2 import SetAbstraction
+from stableplace.models.pointwise import PointwiseMLP, flatten
 from stableplace.models.resnet import BasicBlock
 
 _NORMS = (nn.BatchNorm1d, nn.BatchNorm2d)
-
-
-class PointwiseMLP(nn.Module):
-    """A shared MLP of 1×1 convolutions (batch norms folded in) as matrix products.
-
-    Takes and returns channel-first tensors ``(B, C, *spatial)`` like the convolutions it
-    replaces; it works on the channel-last memory behind them (no copy when the input is
-    a permuted view of channel-last memory, as in PointNet++), and its output is a
-    channel-first view of channel-last memory.
-    """
-
-    def __init__(self, layers: list[tuple[torch.Tensor, torch.Tensor, bool]]):
-        super().__init__()
-        self.relus = [relu for _, _, relu in layers]
-        # (in, out) weights so that rows @ weight needs no transpose at call time.
-        self.weights = nn.ParameterList(nn.Parameter(w.t().contiguous(), requires_grad=False)
-                                        for w, _, _ in layers)
-        self.biases = nn.ParameterList(nn.Parameter(b.clone(), requires_grad=False)
-                                       for _, b, _ in layers)
-
-    @classmethod
-    def from_sequential(cls, sequential: nn.Sequential) -> PointwiseMLP:
-        """The MLP of an eval-mode sequence of 1×1 convolutions, batch norms and ReLUs
-        (nested sequences allowed; see :func:`is_pointwise`)."""
-        layers: list[tuple[torch.Tensor, torch.Tensor, bool]] = []
-        pending: nn.Module | None = None
-        for module in _flatten(sequential):
-            if isinstance(module, (nn.Conv1d, nn.Conv2d)):
-                if pending is not None:
-                    layers.append((*_weight_and_bias(pending), False))
-                pending = module
-            elif isinstance(module, _NORMS):
-                pending = fuse_conv_bn_eval(pending, module)
-            elif isinstance(module, nn.ReLU):
-                layers.append((*_weight_and_bias(pending), True))
-                pending = None
-        if pending is not None:
-            layers.append((*_weight_and_bias(pending), False))
-        return cls(layers)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, C, *spatial) → (B, C', *spatial)."""
-        channels_last = x.movedim(1, -1)
-        return self._rows(channels_last, len(self.weights)).reshape(
-            *channels_last.shape[:-1], -1).movedim(-1, 1)
-
-    def max_over(self, x: torch.Tensor, dim: int) -> torch.Tensor:
-        """The MLP on channel-last ``x`` (…, C), then the maximum over ``dim``: what
-        PointNet++'s set abstraction does with a group's neighbours, (B, S, K, C) →
-        (B, S, C') for ``dim`` = 2.
-
-        The last layer's bias and ReLU are added after the maximum: both are the same for
-        every neighbour and monotonic, so the result is the same, one full pass cheaper.
-        """
-        hidden = self._rows(x, len(self.weights) - 1).reshape(*x.shape[:-1], -1)
-        pooled = (hidden @ self.weights[-1]).amax(dim=dim) + self.biases[-1]
-        return pooled.relu_() if self.relus[-1] else pooled
-
-    def _rows(self, x: torch.Tensor, layers: int) -> torch.Tensor:
-        """The first ``layers`` layers on channel-last ``x``, as (rows, channels)."""
-        rows = x.reshape(-1, x.shape[-1])
-        for weight, bias, relu in zip(self.weights[:layers], self.biases[:layers],
-                                      self.relus[:layers]):
-            rows = torch.addmm(bias, rows, weight)
-            if relu:
-                rows.relu_()
-        return rows
+#: Batch items a prediction copy's set abstractions group and encode at a time
+#: (:attr:`stableplace.models.pointnet2.SetAbstraction.group_chunk`); measured in
+#: docs/experiments/2026-12-22-prediction-speed.md.
+GROUP_CHUNK = 8
 
 
 def is_pointwise(sequential: nn.Sequential) -> bool:
     """True for a sequence of stride-1, unpadded 1×1 convolutions, batch norms and ReLUs
     (what :func:`stableplace.models.pointnet2.shared_mlp_2d` and ``shared_mlp_1d`` build),
     starting with a convolution and with each norm right after a convolution."""
-    modules = _flatten(sequential)
+    modules = flatten(sequential)
     if not modules or not isinstance(modules[0], (nn.Conv1d, nn.Conv2d)):
         return False
     for before, module in zip([None] + modules, modules):
@@ -119,11 +58,12 @@ def for_inference(network: nn.Module) -> nn.Module:
     gradients. The same outputs as ``network.eval()`` up to float rounding."""
     folded = copy.deepcopy(network).eval()
     _fold(folded)
+    for module in folded.modules():
+        if isinstance(module, SetAbstraction):
+            module.group_chunk = GROUP_CHUNK
     for parameter in folded.parameters():
         parameter.requires_grad_(False)
-    # Channel-last 2D convolutions (the U-Nets', the ResNet's) are about a third faster on
-    # a CPU, and D's feature planes are channel-last in memory already.
-    return folded.to(memory_format=torch.channels_last)
+    return folded
 
 
 def _fold(module: nn.Module) -> None:
@@ -149,17 +89,3 @@ def _fused(layer: nn.Module, norm: nn.Module) -> nn.Module:
     if isinstance(layer, (nn.Conv1d, nn.Conv2d)) and not isinstance(layer, nn.ConvTranspose2d):
         return fuse_conv_bn_eval(layer, norm)
     raise ValueError(f"cannot fold a batch norm into {type(layer).__name__}")
-
-
-def _weight_and_bias(conv: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
-    """(out, in) weight and (out,) bias of a 1×1 convolution (zero bias when it has none)."""
-    weight = conv.weight.detach().reshape(conv.weight.shape[0], -1)
-    bias = conv.bias.detach() if conv.bias is not None else weight.new_zeros(weight.shape[0])
-    return weight, bias
-
-
-def _flatten(sequential: nn.Sequential) -> list[nn.Module]:
-    out: list[nn.Module] = []
-    for module in sequential.children():
-        out += _flatten(module) if isinstance(module, nn.Sequential) else [module]
-    return out

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from stableplace.models.inference import PointwiseMLP
+from stableplace.models.pointwise import PointwiseMLP
 from stableplace.models.ops import (
     ball_query,
     farthest_point_sample,
@@ -94,6 +94,11 @@ class SetAbstraction(nn.Module):
         self.group_all = group_all
         self.out_channels = mlp[-1]
         self.mlp = shared_mlp_2d(in_channels + 3, mlp)
+        #: Batch items grouped and encoded at a time (None: all at once). Prediction copies
+        #: set it (:mod:`stableplace.models.inference`): the grouped neighbourhoods are the
+        #: largest tensors of a pass, and in chunks that stay in the CPU's caches they cost
+        #: less, while sampling still runs over the whole batch in one loop.
+        self.group_chunk: int | None = None
 
     def forward(
         self,
@@ -111,35 +116,45 @@ class SetAbstraction(nn.Module):
         _check_features(features, xyz, self.in_channels, "features")
         if self.group_all:
             new_xyz, grouped = self._group_all(xyz, features)
-        else:
-            new_xyz, grouped = self._group_balls(xyz, features, generator, rigid)
+            return new_xyz, self._encode(grouped)
+        if rigid and generator is not None:
+            raise ValueError("rigid batches share item 0's samples: give no generator")
+        # Sampling and balls depend on distances alone, which a rigid motion keeps.
+        centroid_idx = farthest_point_sample(xyz[:1] if rigid else xyz, self.npoint,
+                                             generator=generator)
+        new_xyz = gather_points(xyz, centroid_idx.expand(len(xyz), -1))
+        step = self.group_chunk or len(xyz)
+        encoded = [self._encode(self._group_balls(
+                       xyz[i:i + step], None if features is None else features[i:i + step],
+                       new_xyz[i:i + step], rigid))
+                   for i in range(0, len(xyz), step)]
+        return new_xyz, encoded[0] if len(encoded) == 1 else torch.cat(encoded)
+
+    def _encode(self, grouped: torch.Tensor) -> torch.Tensor:
+        """The shared MLP on every neighbour, then the maximum over the neighbours:
+        (B, S, K, 3 + C) → (B, S, C')."""
         if isinstance(self.mlp, PointwiseMLP):   # a prediction copy (models.inference)
-            return new_xyz, self.mlp.max_over(grouped, dim=2)
+            return self.mlp.max_over(grouped, dim=2)
         # The permuted view is already channels-last in memory, which the 1x1 convolutions
         # take as it is; making it contiguous measured slower.
         encoded = self.mlp(grouped.permute(0, 3, 1, 2))  # (B, C', S, K)
         # max, not amax: its backward routes the gradient by the argmax index, while amax's
         # splits it among ties through several full-size temporaries, several times slower.
-        return new_xyz, encoded.max(dim=-1).values.transpose(1, 2)
+        return encoded.max(dim=-1).values.transpose(1, 2)
 
     def _group_balls(
-        self, xyz: torch.Tensor, features: torch.Tensor | None,
-        generator: torch.Generator | None, rigid: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Centroids (B, S, 3) and grouped offsets + features (B, S, K, 3 + C)."""
-        if rigid and generator is not None:
-            raise ValueError("rigid batches share item 0's samples: give no generator")
-        # Sampling and balls depend on distances alone, which a rigid motion keeps.
-        sampled = xyz[:1] if rigid else xyz
-        centroid_idx = farthest_point_sample(sampled, self.npoint, generator=generator)
-        new_xyz = gather_points(xyz, centroid_idx.expand(len(xyz), -1))
-        neighbour_idx = ball_query(self.radius, self.nsample, sampled, new_xyz[:len(sampled)])
+        self, xyz: torch.Tensor, features: torch.Tensor | None, new_xyz: torch.Tensor,
+        rigid: bool = False
+    ) -> torch.Tensor:
+        """Grouped offsets + features (B, S, K, 3 + C) of the balls around ``new_xyz``."""
+        sampled = 1 if rigid else len(xyz)
+        neighbour_idx = ball_query(self.radius, self.nsample, xyz[:sampled], new_xyz[:sampled])
         neighbour_idx = neighbour_idx.expand(len(xyz), -1, -1)
         # Offsets are not divided by the radius: the original leaves them unnormalised.
         grouped = group_points(xyz, neighbour_idx) - new_xyz[:, :, None, :]
         if features is not None:
             grouped = torch.cat([grouped, group_points(features, neighbour_idx)], dim=-1)
-        return new_xyz, grouped
+        return grouped
 
     @staticmethod
     def _group_all(

@@ -9,8 +9,8 @@ from stableplace.predict.placement import SCORE_THRESHOLD
 #: Orientations per R / D forward pass: results do not depend on them, speed does (the
 #: largest activations of a pass should stay in the CPU's caches; fewer, larger passes
 #: cost less Python). Measured: docs/experiments/2026-12-22-prediction-speed.md.
-REFINE_BATCH = 16
-SCORE_BATCH = 16
+REFINE_BATCH = 32
+SCORE_BATCH = 32
 #: A rescued hull proposal must lie this far from every kept placement
 #: (:func:`stableplace.predict.filters.rescue_uncovered_hull_rests`): the paper's 15°
 #: type-matching threshold.
