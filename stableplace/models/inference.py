@@ -1,0 +1,90 @@
+"""Prediction-only copies of the trained networks: batch norm folded into the layer before it.
+
+In eval mode a batch norm is an affine map per channel, ``y = (x − μ) γ / √(σ² + ε) + β``,
+so it can be merged into the weights and bias of the convolution or linear layer it
+follows; :func:`for_inference` returns such a copy, which computes the same function up
+to float rounding (about 1e-6 relative) with one pass over each activation instead of
+three (convolution, normalisation, activation). Shared MLPs made of 1×1 convolutions
+(PointNet++'s, the heads') become :class:`PointwiseMLP`: matrix products on channel-last
+memory, which is how their inputs are laid out already, instead of convolutions. Set
+abstractions group and encode :data:`GROUP_CHUNK` batch items at a time.
+
+The copy is for inference only: it has no batch norms left to train, and the original
+network (whose state dict the weights files hold) is not changed.
+"""
+
+from __future__ import annotations
+
+import copy
+
+from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval, fuse_linear_bn_eval
+
+from stableplace.models.pointnet2 import SetAbstraction
+from stableplace.models.pointwise import PointwiseMLP, flatten
+from stableplace.models.resnet import BasicBlock
+
+_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d)
+#: Batch items a prediction copy's set abstractions group and encode at a time
+#: (:attr:`stableplace.models.pointnet2.SetAbstraction.group_chunk`); measured in
+#: docs/experiments/2026-12-22-prediction-speed.md.
+GROUP_CHUNK = 8
+
+
+def is_pointwise(sequential: nn.Sequential) -> bool:
+    """True for a sequence of stride-1, unpadded 1×1 convolutions, batch norms and ReLUs
+    (what :func:`stableplace.models.pointnet2.shared_mlp_2d` and ``shared_mlp_1d`` build),
+    starting with a convolution and with each norm right after a convolution."""
+    modules = flatten(sequential)
+    if not modules or not isinstance(modules[0], (nn.Conv1d, nn.Conv2d)):
+        return False
+    for before, module in zip([None] + modules, modules):
+        if isinstance(module, (nn.Conv1d, nn.Conv2d)):
+            if (any(k != 1 for k in module.kernel_size) or any(s != 1 for s in module.stride)
+                    or any(p != 0 for p in module.padding) or module.groups != 1):
+                return False
+        elif isinstance(module, _NORMS):
+            if not isinstance(before, (nn.Conv1d, nn.Conv2d)):
+                return False
+        elif not isinstance(module, nn.ReLU):
+            return False
+    return True
+
+
+def for_inference(network: nn.Module) -> nn.Module:
+    """An eval-mode copy of ``network`` with every batch norm folded into the convolution
+    or linear layer before it and 1×1-convolution MLPs as :class:`PointwiseMLP`; no
+    gradients. The same outputs as ``network.eval()`` up to float rounding."""
+    folded = copy.deepcopy(network).eval()
+    _fold(folded)
+    for module in folded.modules():
+        if isinstance(module, SetAbstraction):
+            module.group_chunk = GROUP_CHUNK
+    for parameter in folded.parameters():
+        parameter.requires_grad_(False)
+    return folded
+
+
+def _fold(module: nn.Module) -> None:
+    for name, child in module.named_children():
+        if isinstance(child, nn.Sequential) and is_pointwise(child):
+            setattr(module, name, PointwiseMLP.from_sequential(child))
+        else:
+            _fold(child)
+    if isinstance(module, nn.Sequential):
+        children = list(module.children())
+        for index, (layer, norm) in enumerate(zip(children, children[1:])):
+            if isinstance(norm, _NORMS):
+                module[index] = _fused(layer, norm)
+                module[index + 1] = nn.Identity()
+    elif isinstance(module, BasicBlock):
+        module.conv1, module.bn1 = fuse_conv_bn_eval(module.conv1, module.bn1), nn.Identity()
+        module.conv2, module.bn2 = fuse_conv_bn_eval(module.conv2, module.bn2), nn.Identity()
+
+
+def _fused(layer: nn.Module, norm: nn.Module) -> nn.Module:
+    if isinstance(layer, nn.Linear):
+        return fuse_linear_bn_eval(layer, norm)
+    if isinstance(layer, (nn.Conv1d, nn.Conv2d)) and not isinstance(layer, nn.ConvTranspose2d):
+        return fuse_conv_bn_eval(layer, norm)
+    raise ValueError(f"cannot fold a batch norm into {type(layer).__name__}")
