@@ -13,6 +13,7 @@ from stableplace.models.ops import (
     group_points_naive,
     inverse_distance_weights,
     pairwise_distance,
+    square_distances,
     three_interpolate,
     three_interpolate_naive,
     three_nn,
@@ -72,6 +73,23 @@ def test_ball_query_matches_naive(seed):
         fast = ball_query(radius, nsample, xyz, new_xyz)
         assert fast.shape == (BATCH, 30, nsample)
         assert torch.equal(fast, ball_query_naive(radius, nsample, xyz, new_xyz))
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_square_distances_match_naive(seed):
+    generator = seeded(seed)
+    points, queries = cloud(generator), cloud(generator, points=30)
+    naive = torch.tensor([[[_square_distance(q, p) for p in item_points] for q in item_queries]
+                          for item_points, item_queries in zip(points.tolist(),
+                                                               queries.tolist())],
+                         dtype=torch.float64)
+    torch.testing.assert_close(square_distances(queries, points), naive)
+    torch.testing.assert_close(square_distances(queries, points),
+                               pairwise_distance(queries, points).square())
+
+
+def _square_distance(a, b) -> float:
+    return sum((x - y) ** 2 for x, y in zip(a, b))
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -49,6 +49,21 @@ def pairwise_distance(queries: torch.Tensor, points: torch.Tensor) -> torch.Tens
     return torch.cdist(queries, points, compute_mode="donot_use_mm_for_euclid_dist")
 
 
+def square_distances(queries: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """Squared Euclidean distances, ``out[b, s, n] = |queries[b, s] - points[b, n]|²``:
+    (B, S, 3), (B, N, 3) → (B, S, N).
+
+    From coordinate differences, as :func:`pairwise_distance`, without its square root:
+    three passes (one per coordinate) into one array, written in place."""
+    coordinates = points.transpose(1, 2)[:, None]                 # (B, 1, 3, N)
+    out = torch.sub(queries[..., :1], coordinates[..., 0, :]).square_()
+    difference = torch.empty_like(out)
+    for axis in (1, 2):
+        torch.sub(queries[..., axis:axis + 1], coordinates[..., axis, :], out=difference)
+        out.addcmul_(difference, difference)
+    return out
+
+
 def gather_points(points: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """Rows of ``points`` picked per batch item: (B, N, C) and (B, S) -> (B, S, C)."""
     expanded = index[:, :, None].expand(-1, -1, points.shape[-1])
@@ -166,8 +181,8 @@ def ball_query(
     """Up to ``nsample`` neighbours of each query point within ``radius``.
 
     Args:
-        radius: ball radius; a point belongs if its distance is <= radius (the original
-            compares squared distances with radius², the same test up to rounding).
+        radius: ball radius; a point belongs if its squared distance is <= radius², as
+            the original compares them.
         nsample: neighbours per query (K).
         xyz: (B, N, 3) points searched.
         new_xyz: (B, S, 3) query centres.
@@ -185,13 +200,19 @@ def ball_query(
         raise ValueError(f"nsample must be positive, got {nsample}")
     count = xyz.shape[1]
     # Key of point n: n inside the ball, N + n outside, so the k smallest keys are the first
-    # k inside points in index order (a key ≥ N marks a miss). Made in place in the
-    # distance array, as floats (exact below 2N = 2²⁴ in float32): one (B, S, N) array.
-    keys = pairwise_distance(new_xyz, xyz).gt_(radius)      # 1.0 outside, 0.0 inside
-    if keys.dtype in (torch.float16, torch.bfloat16):
-        keys = keys.float()
-    keys.mul_(count).add_(torch.arange(count, dtype=keys.dtype, device=xyz.device))
-    found = keys.topk(min(nsample, count), dim=-1, largest=False, sorted=True).values.long()
+    # k inside points in index order (a key ≥ N marks a miss). Made in place in the squared
+    # distance array, as floats (exact below 2N = 2²⁴ in float32), one batch item at a
+    # time: an item's (S, N) array stays in the CPU's cache through the four passes over
+    # it, where a batch's is written to memory and read back at each.
+    order = torch.arange(count, dtype=xyz.dtype, device=xyz.device)
+    if xyz.dtype in (torch.float16, torch.bfloat16):
+        order = order.float()
+    found = []
+    for item in range(len(xyz)):
+        keys = square_distances(new_xyz[item:item + 1], xyz[item:item + 1])
+        keys = keys.gt_(radius * radius).to(order.dtype).mul_(count).add_(order)
+        found.append(keys.topk(min(nsample, count), dim=-1, largest=False, sorted=True).values)
+    found = torch.cat(found).long()
     if nsample > count:
         sentinels = found.new_full((*found.shape[:2], nsample - count), count)
         found = torch.cat([found, sentinels], dim=-1)
