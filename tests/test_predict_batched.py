@@ -253,3 +253,25 @@ def test_the_status_line_shows_after_its_delay_and_goes_with_its_block():
     assert slow._progress.tasks[0].description == "slower"
     slow._close()
     assert slow._progress is None
+
+
+def test_a_prediction_is_the_same_on_one_thread_and_on_two(stages, real):
+    """R and D run in shares on Python threads (models.inference.map_batches), G on one
+    torch thread: the thread count changes the speed, not the placements."""
+    cloud, _, _ = real
+    pipeline = Pipeline(stages, PredictConfig(max_orientations=40))
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for count in (1, 2):
+            torch.set_num_threads(count)
+            prediction = pipeline.predict(cloud)
+            results.append([(p.rotation, p.position, p.score)
+                            for p in prediction.placements + prediction.rejected])
+            assert torch.get_num_threads() == count        # restored after the shares
+    finally:
+        torch.set_num_threads(threads)
+    one, two = results
+    assert len(one) == len(two) > 0
+    for (r1, t1, s1), (r2, t2, s2) in zip(one, two):
+        assert np.array_equal(r1, r2) and np.array_equal(t1, t2) and s1 == s2

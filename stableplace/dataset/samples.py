@@ -142,7 +142,7 @@ def placed_inputs(object_points: np.ndarray, plane_side: int = 16) -> np.ndarray
     :func:`placed_input` of each cloud bit for bit (tests/test_predict_batched.py). That
     matters: D's farthest point sampling over the regular table grid meets near-ties that
     a change in the last bit of the input can break the other way, and D's score moves
-    with the sample (docs/experiments/2026-12-22-prediction-speed.md).
+    with the sample (docs/experiments/2026-12-25-prediction-speed.md).
     """
     if object_points.ndim != 3 or object_points.shape[-1] != 3:
         raise ValueError(f"object_points must have shape (M, N, 3), got "

@@ -8,7 +8,7 @@ from stableplace.predict.placement import SCORE_THRESHOLD
 
 #: Orientations per R / D forward pass: results do not depend on them, speed does (the
 #: largest activations of a pass should stay in the CPU's caches; fewer, larger passes
-#: cost less Python). Measured: docs/experiments/2026-12-22-prediction-speed.md.
+#: cost less Python). Measured: docs/experiments/2026-12-25-prediction-speed.md.
 REFINE_BATCH = 32
 SCORE_BATCH = 32
 #: A rescued hull proposal must lie this far from every kept placement

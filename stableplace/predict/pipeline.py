@@ -29,7 +29,7 @@ from stableplace.dataset.samples import choose_points, placed_inputs
 from stableplace.geometry.planes import align_plane_to_table
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.stable_poses import HullPose, cloud_hull_poses
-from stableplace.models.inference import for_inference
+from stableplace.models.inference import for_inference, map_batches, one_torch_thread
 from stableplace.models.losses import refined_plane_vector
 from stableplace.predict.config import (
     REFINE_BATCH,
@@ -132,7 +132,8 @@ class Pipeline:
         model = self.stages.generator
         noise = model.sample_noise(1, self.config.noises, generator, self.device)
         noise = noise * self.config.noise_scale
-        return model(points[None], noise)[0]
+        with one_torch_thread():             # 30 ms; and the same rotations on any count
+            return model(points[None], noise)[0]
 
     def distinct(self, rotations: torch.Tensor) -> torch.Tensor:
         """Generated rotations without yaw-equivalent near-duplicates (:func:`prune_orientations`)."""
@@ -165,8 +166,8 @@ class Pipeline:
         The copies are rotations of one cloud, so R samples and groups them once
         (``rigid``, :meth:`stableplace.models.pointnet2.PointNet2PerPoint.forward`)."""
         refiner = self._network("refiner")
-        return torch.cat([refined_plane_vector(chunk, refiner(chunk, rigid=True))
-                          for chunk in turned.split(REFINE_BATCH)])
+        return map_batches(lambda part: refined_plane_vector(part, refiner(part, rigid=True)),
+                           turned, REFINE_BATCH)
 
     @torch.no_grad()
     def score(self, placed: torch.Tensor) -> torch.Tensor:
@@ -176,7 +177,7 @@ class Pipeline:
         inputs = torch.as_tensor(placed_inputs(placed.cpu().numpy(), self.stages.plane_side),
                                  dtype=torch.float32).to(self.device)
         model = self._network("discriminator")
-        return torch.cat([model.score(model(chunk)) for chunk in inputs.split(SCORE_BATCH)])
+        return map_batches(lambda part: model.score(model(part)), inputs, SCORE_BATCH)
 
     def _network(self, role: str) -> torch.nn.Module:
         """The prediction copy (:func:`stableplace.models.inference.for_inference`) of
