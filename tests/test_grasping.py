@@ -365,3 +365,43 @@ def test_hand_clear_of_cloud_agrees_with_a_grasp_by_grasp_check(box_points):
     found = hand_clear_of_cloud(poses, probe, openings, chunk=5)
     assert np.array_equal(found, naive)
     assert 0 < found.sum() < len(found)
+
+
+def _t_nut_cloud():
+    """A 10 mm T-nut's outline standing on its flange (metres, z up from the table): the
+    flange 10 × 10 × 4.76 mm, the stem 10 × 6.9 mm across y on top of it up to 10.31 mm."""
+    from clouds import box_cloud
+    flange = box_cloud((0.010, 0.010, 0.00476), count=3000, seed=3) + [0, 0, 0.00238]
+    stem = box_cloud((0.010, 0.0069, 0.00555), count=3000, seed=4) + [0, 0, 0.00476 + 0.002775]
+    return np.vstack([flange, stem])
+
+
+def _top_down(height):
+    """A top-down TCP pose over the origin, closing along y, the TCP ``height`` up."""
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]
+    pose[2, 3] = height
+    return pose
+
+
+def test_closed_fingers_that_sit_on_the_flange_beside_a_stem_are_refused():
+    """Gripped across the 6.9 mm stem, the fingertips pass 0.3 mm above the flange,
+    which sticks out 1.5 mm on either side: the closed hand's check refuses it; 3 mm
+    above the flange it passes, and a part's own gripped faces never count."""
+    from stableplace.grasping.hand import (
+        FINGER_LENGTH,
+        FINGER_START,
+        TCP_OFFSET,
+        fingers_clear_when_closed,
+    )
+    points = _t_nut_cloud()
+    tip = FINGER_START + FINGER_LENGTH - TCP_OFFSET
+    width = 0.0069
+    low = _top_down(0.00476 + tip + 0.0003)[None]
+    high = _top_down(0.00476 + tip + 0.003)[None]
+    assert not fingers_clear_when_closed(low, points, width, margin=0.001)[0]
+    assert fingers_clear_when_closed(high, points, width, margin=0.001)[0]
+    # A plain 6.9 mm block gripped across at mid-height: only its pressed faces are near.
+    from clouds import box_cloud
+    block = box_cloud((0.010, width, 0.020), count=4000, seed=5)
+    assert fingers_clear_when_closed(_top_down(0.004)[None], block, width, margin=0.001)[0]

@@ -7,7 +7,8 @@ from clouds import box_cloud
 from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.pose import Pose
-from stableplace.geometry.rotations import gravity_direction, rotation_about_z
+from stableplace.geometry.rotations import angle_between, gravity_direction, rotation_about_z
+from stableplace.grasping.hand import hand_lowest_height
 from stableplace.objects.catalog import make_part
 from stableplace.observation import observe
 from stableplace.regrasp.execute import Executor
@@ -21,6 +22,7 @@ from stableplace.regrasp.pivot import (
     grip_force_window,
     lift_force_limit,
     plan_pivot,
+    plan_tip,
     roll_contacts,
     roll_poses,
     roll_poses_naive,
@@ -236,3 +238,71 @@ def test_a_moved_plan_keeps_the_hand_path_on_the_part():
     tilted = tracked.copy()
     tilted[:3, :3] = axis_rotation([1.0, 0.0, 0.0], 0.02) @ tracked[:3, :3]
     assert np.allclose(table_motion(plan.start_pose, tilted)[2], [0, 0, 1, 0])
+
+
+CUBE = (0.010, 0.010, 0.010)
+
+
+def test_a_small_part_is_tipped_over_where_the_turned_hand_would_reach_the_table():
+    """A 10 mm cube about a bottom edge: its centre of mass passes over the edge at 45°
+    and it lands on its side at 90°, but the hand turned with it reaches the table
+    first; the tip-over lets go past the balance, and its plan keeps the hand above the
+    table all the way to the release."""
+    points = box_cloud(CUBE, count=3000, seed=2)
+    com = com_estimate(points)
+    axis, height = np.array([1.0, 0.0, 0.0]), CUBE[2] / 2
+    with pytest.raises(PivotError, match="reaches the table"):
+        plan_pivot(points, com, np.eye(3), height, axis, np.pi / 2)
+    plan = plan_tip(points, com, np.eye(3), height, axis, np.pi / 2)
+    balance = next(c.balance for c in plan.contacts if c.balance is not None)
+    assert balance == pytest.approx(np.pi / 4, abs=np.deg2rad(3))
+    assert plan.release_angle == pytest.approx(balance + np.deg2rad(15), abs=1e-9)
+    assert plan.angles[-1] == pytest.approx(plan.release_angle)
+    assert plan.angle == pytest.approx(np.pi / 2)
+    # Firm to the release; the hand turns with the part.
+    assert np.all(plan.grip_forces == plan.grip_forces[0])
+    assert np.allclose(plan.hand_angles, plan.angles)
+    # The planned end: the part turned by 90° about the axis, on its side.
+    assert angle_between(gravity_direction(plan.end_pose[:3, :3]),
+                         gravity_direction(axis_rotation(axis, np.pi / 2))) < 1e-6
+    in_hand = np.linalg.inv(plan.poses) @ plan.tcp_path
+    lowest = [hand_lowest_height(in_hand[k:k + 1], plan.poses[k, :3, :3],
+                                 plan.poses[k, :3, 3], plan.grasp.width)[0]
+              for k in range(len(plan.poses))]
+    assert min(lowest) >= 0.001 - 1e-9
+    # The closing line lies within the part, a quarter of its length from the far end.
+    line = (plan.start_pose @ plan.grasp.pose)[:3, 3]
+    assert -CUBE[1] / 2 < line[1] < CUBE[1] / 2
+    # candidate_pivots offers tip-overs only where the hand cannot follow the turn.
+    tips = [p for p in candidate_pivots(points, com, np.eye(3), height)
+            if p.release_angle is not None]
+    assert tips and all(p.angles[-1] < p.angle for p in tips)
+
+
+def test_a_tip_over_lays_the_10_mm_t_nut_on_its_planned_face_in_pybullet():
+    """The 10 mm T-nut (4.7 g) lying on its side: a tip-over from the cloud puts it on
+    the face it was planned for, clear of the fingers."""
+    obj = make_part("t_nut", 0, "train")
+    cloud, pose = observe(obj, seed=0)
+    points = pose.to_local(cloud.points)
+    points = np.vstack([points, table_contact_points(points, gravity_direction(pose.rotation))])
+    com = com_estimate(points)
+    rotation, position = pose.rotation, pose.translation
+    with Scene() as scene, Scene() as planning:
+        rng = np.random.default_rng(0)
+        tips = [p for p in candidate_pivots(points, com, rotation, float(position[2]),
+                                            xy=position[:2]) if p.release_angle is not None]
+        reachable = [p for p in tips if joint_path(planning, p, rng) is not None]
+        assert reachable, "no reachable tip-over"
+        plan = reachable[0]
+        body = scene.world.add_object(obj, collision="pieces")
+        scene.world.set_pose(body, rotation, position)
+        settle(scene.world, body, RestConfig(max_time=1.0))
+        executor = Executor(scene, body, planning, points=points, rng=rng)
+        start, _ = executor.object_pose()
+        outcome = execute_pivot(executor, plan)
+        final, _ = executor.object_pose()
+        assert outcome.face_error < np.deg2rad(5), outcome.reason
+        turned, _ = turn_about(start, final, plan.axis)
+        assert abs(turned - plan.angle) < np.deg2rad(8)
+        assert executor.part_rests_on_table()

@@ -47,6 +47,13 @@ class GraspConfig:
     depths: tuple[float, ...] = (0.0, 0.005)
     normal_neighbours: int = 16
     probe_points: int = 400        # cloud points the hand model is checked against
+    #: m: the hand closed to the grasp's width keeps this far from every cloud point
+    #: outside the slab between its pads (:func:`~stableplace.grasping.hand.
+    #: fingers_clear_when_closed`, on the whole cloud; 0: not checked). A fingertip that
+    #: closes onto another feature of a small part (a 10 mm T-nut's flange corner 0.7 mm
+    #: in front of the tip of a grasp across its stem) wedges the part out; 1 mm is of
+    #: the order of the aim's errors on the table (the part settles, the tracked re-aim).
+    closed_margin: float = 0.001
 
 
 @dataclass(frozen=True)
@@ -377,7 +384,11 @@ def sample_grasps(points: np.ndarray, rng: np.random.Generator,
 
 def _sample_grasps(points: np.ndarray, rng: np.random.Generator, config: GraspConfig,
                    downs: np.ndarray | None) -> list[Grasp]:
-    from stableplace.grasping.hand import hand_clear_of_cloud, pregrasp_opening
+    from stableplace.grasping.hand import (
+        fingers_clear_when_closed,
+        hand_clear_of_cloud,
+        pregrasp_opening,
+    )
     points = np.asarray(points, dtype=float)
     dense = points
     if len(points) > config.cloud_points:
@@ -409,6 +420,10 @@ def _sample_grasps(points: np.ndarray, rng: np.random.Generator, config: GraspCo
     # opening is checked on the rest only.
     kept = np.flatnonzero(hand_clear_of_cloud(poses, probe, widths + 0.004))
     kept = kept[hand_clear_of_cloud(poses[kept], probe, pregrasp_opening(widths[kept]))]
+    if config.closed_margin > 0:
+        # The whole cloud: the fingertip's neighbour feature is a few points.
+        kept = kept[fingers_clear_when_closed(poses[kept], dense, widths[kept],
+                                              config.closed_margin)]
     # The patches from the whole cloud: the subsample leaves a 1 cm face a few points.
     patches = contact_patches(poses[kept], dense)
     return [Grasp(n, poses[k], float(widths[k]), contact_list[k], float(patch))

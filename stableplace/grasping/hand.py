@@ -168,3 +168,31 @@ def hand_lowest_height(grasp_poses: np.ndarray, rotation: np.ndarray, position: 
         lowest = np.minimum(lowest, fingertips + up[:, 1] * origin[1] * openings
                             + up[:, 2] * origin[2])
     return lowest + origin_z
+
+
+def fingers_clear_when_closed(grasp_poses: np.ndarray, points: np.ndarray, widths,
+                              margin: float = 0.0005, behind: float = 0.001,
+                              chunk: int = 1024) -> np.ndarray:
+    """(G,) mask of grasps (object-frame TCP poses) whose hand, closed to the grasp's
+    width (a number or one per grasp), touches the cloud with its pads only: no cloud
+    point more than ``behind`` outside the slab between the pads (|y| > width/2 +
+    ``behind``, TCP frame) lies within ``margin`` of the hand model.
+
+    Meant for the whole cloud: the sampler's open-hand checks (:func:`hand_clear_of_cloud`
+    on a 400-point probe of the cloud) missed the feature a fingertip closes onto on a
+    10 mm T-nut lying on its side, gripped across its 6.9 mm stem near a corner: the
+    flange's top corner, 1.5 mm wider than the stem, lay 0.7 mm in front of a fingertip,
+    and the aim's errors on the table (the TCP went 1.8 mm off the plan) put the tip on it;
+    the part was squeezed out (docs/experiments/2026-12-25-small-parts.md)."""
+    widths = np.broadcast_to(np.asarray(widths, dtype=float), (len(grasp_poses),))
+    clear = np.ones(len(grasp_poses), dtype=bool)
+    for value in np.unique(widths):
+        for index in np.array_split(np.flatnonzero(widths == value),
+                                    max(1, int(np.ceil(np.sum(widths == value) / chunk)))):
+            if len(index) == 0:
+                continue
+            x, y, z = points_in_frames(grasp_poses[index], points)
+            outside = np.abs(y) > value / 2.0 + behind
+            hit = _inside_hand(x, y, z, float(value), margin) & outside
+            clear[index] = ~hit.any(axis=1)
+    return clear

@@ -66,6 +66,13 @@ class ExecutionConfig:
     min_segment_time: float = 0.25    # s
     grip_force: float = 40.0          # N per finger (the Panda hand: 70 N continuous)
     grip_time: float = 0.4            # s to close
+    #: m/s: the fingers' target closes at most this fast (both fingers together; the
+    #: real hand's grasp speed is of this order), then holds at the grip force for
+    #: ``grip_time``. With the motor's target set to closed at once they closed at about
+    #: 0.3 m/s: the first finger to touch a 10 mm T-nut knocked it 2 mm sideways before
+    #: the other arrived, and it was squeezed out
+    #: (docs/experiments/2026-12-25-small-parts.md). 0: at once.
+    closing_speed: float = 0.05
     cartesian_speed: float = 0.02     # m/s of the TCP on the slow, contact-guarded parts
     descent_start: float = 0.015      # m above the planned place pose where the descent begins
     descent_limit: float = 0.006      # m below it where the descent gives up looking for contact
@@ -366,8 +373,7 @@ class Executor:
             return outcome(False, "the arm knocked the part on its way to the grasp",
                            retry=True)
         self.move(pick.q_grasp, duration=max(0.5, 0.08 / (2 * config.cartesian_speed)))
-        self._fingers(0.0, config.grip_force)
-        self.wait(config.grip_time)
+        self._close()
         note("grasped")
         if self.scene.opening() < 0.2 * grasp.width:
             # Back out the way the hand came in: a transit from among the part's
@@ -541,6 +547,22 @@ class Executor:
             if not self._left_on_table():
                 return "the part came away with the hand on release"
         return ""
+
+    def _close(self, force: float | None = None) -> None:
+        """Close the fingers on a part: the target opening runs down to closed at
+        ``closing_speed``, then holds there for ``grip_time`` (the fingers stop on the
+        part and press with ``force``, by default the grip force)."""
+        config = self.config
+        force = config.grip_force if force is None else force
+        if config.closing_speed > 0:
+            timestep = self.scene.world.physics.timestep
+            start = self.scene.opening()
+            steps = max(1, int(round(start / config.closing_speed / timestep)))
+            for k in range(1, steps + 1):
+                self._fingers(start * (1.0 - k / steps), force)
+                self.scene.world.step()
+        self._fingers(0.0, force)
+        self.wait(config.grip_time)
 
     def _relax_if_stalled(self, opening: float) -> None:
         """Fingers that stopped short of ``opening`` while still touching the part are

@@ -98,6 +98,11 @@ class PivotConfig:
     #: m the hand rises above the rolling arc over the last ``landing_deg`` of the turn
     landing_rise: float = 0.002
     landing_deg: float = 15.0
+    #: Tip-overs (:func:`plan_tip`): degrees past the balance where the hand lets go, and
+    #: the closing line's distance from the far end as a fraction of the part's length
+    #: across the axis, where that is less than ``end_offset``.
+    release_margin_deg: float = 15.0
+    tip_end_fraction: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -139,6 +144,10 @@ class PivotPlan:
     #: force there: firm while the hand turns with the part, ``grip_force`` after
     hand_angles: np.ndarray
     grip_forces: np.ndarray
+    #: radians: where the hand lets go of a tip-over (:func:`plan_tip`; ``angles`` end
+    #: there and the part falls the rest of ``angle`` onto its face by itself), or None
+    #: for a pivot the hand follows to the end
+    release_angle: float | None = None
 
     @property
     def pivot_edge(self) -> np.ndarray:
@@ -176,7 +185,9 @@ class PivotPlan:
                 "hand_angles_deg": np.round(np.rad2deg(self.hand_angles), 4).tolist(),
                 "grip_forces": np.round(self.grip_forces, 4).tolist(),
                 "force_window": [round(f, 4) for f in self.force_window],
-                "mass_kg": round(self.mass, 6)}
+                "mass_kg": round(self.mass, 6),
+                "release_deg": None if self.release_angle is None
+                else round(float(np.rad2deg(self.release_angle)), 4)}
 
 
 def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -453,18 +464,7 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
     landing = np.deg2rad(config.landing_deg)
     share = np.clip((angles - max(firm_until, angle - landing)) / landing, 0.0, 1.0)
     tcp_path[:, 2, 3] += config.landing_rise * share
-    in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
-    clear = hand_clear_of_cloud(in_hand, points, grasp.width + 0.004)
-    if not clear.all():
-        bad = int(np.argmin(clear))
-        raise PivotError(f"the hand runs into the part {np.rad2deg(angles[bad]):.0f}° into "
-                         "the pivot")
-    lowest = np.array([hand_lowest_height(in_hand[k:k + 1], poses[k, :3, :3], poses[k, :3, 3],
-                                          grasp.width)[0] for k in range(count)])
-    if lowest.min() < config.table_margin:
-        bad = int(np.argmin(lowest))
-        raise PivotError(f"the hand reaches the table {np.rad2deg(angles[bad]):.0f}° into "
-                         "the pivot")
+    _check_hand(points, grasp, poses, tcp_path, angles, config)
     mass = mass_estimate(points)
     loose = [c for c in contacts if c.start >= firm_until - 1e-9 and c.end > c.start]
     if loose:
@@ -479,6 +479,79 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
     forces = np.where(angles <= firm_until + 1e-9, config.firm_force, force)
     return PivotPlan(a, float(angle), grasp, start, contacts, angles, poses, tcp_path, force,
                      window, mass, poses[-1], edges, hand_angles, forces)
+
+
+def _check_hand(points: np.ndarray, grasp: Grasp, poses: np.ndarray, tcp_path: np.ndarray,
+                angles: np.ndarray, config: PivotConfig) -> None:
+    """Raise :class:`PivotError` where the hand (open to the grip width) holds a cloud
+    point or comes nearer the table than ``table_margin`` at some pose of the path."""
+    in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
+    clear = hand_clear_of_cloud(in_hand, points, grasp.width + 0.004)
+    if not clear.all():
+        bad = int(np.argmin(clear))
+        raise PivotError(f"the hand runs into the part {np.rad2deg(angles[bad]):.0f}° into "
+                         "the pivot")
+    lowest = np.array([hand_lowest_height(in_hand[k:k + 1], poses[k, :3, :3], poses[k, :3, 3],
+                                          grasp.width)[0] for k in range(len(poses))])
+    if lowest.min() < config.table_margin:
+        bad = int(np.argmin(lowest))
+        raise PivotError(f"the hand reaches the table {np.rad2deg(angles[bad]):.0f}° into "
+                         "the pivot")
+
+
+def plan_tip(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: float,
+             axis: np.ndarray, angle: float, xy=(0.0, 0.0),
+             config: PivotConfig | None = None, hand_turned: bool = False) -> PivotPlan:
+    """A tip-over: the pivot of :func:`plan_pivot` onto the face the roll reaches at
+    ``angle`` (radians; the first face past the first balance), but the hand grips firmly
+    and turns with the part only to ``release_margin_deg`` past that balance, then lets
+    go: the part falls the rest of the way about its pivot edge by itself.
+
+    For parts too small for the turned hand: a 10 mm part turned to its face by the hand
+    brings the fingertips to the table 72–90° into the turn, while its balance lies at
+    about 45°. The closing line lies ``tip_end_fraction`` of the part's length across the
+    axis from its far end where that is less than ``end_offset`` (10 mm from the far end
+    of a 10 mm part is its pivot edge). The fall from the balance onto the face cannot
+    carry the part over the face's far edge: it would need to rise again by what it fell,
+    and the landing takes most of that energy (restitution 0.05).
+
+    Checks: those of :func:`plan_pivot` along the firm path, a balance before ``angle``
+    with the release before the face. Raises :class:`PivotError`. The plan's ``angles``
+    end at the release; ``angle`` and ``end_pose`` are the face's.
+    """
+    config = config or PivotConfig()
+    points = np.asarray(points, dtype=float)
+    rotation = np.asarray(rotation, dtype=float)
+    a, t = profile_frame(axis)
+    contacts = roll_contacts(points, com, rotation, a, angle)
+    over = next((c for c in contacts if c.balance is not None), None)
+    if over is None:
+        raise PivotError("the turn never carries the centre of mass over a pivot edge")
+    release = over.balance + np.deg2rad(config.release_margin_deg)
+    if release >= angle - np.deg2rad(config.step_deg):
+        raise PivotError("the part reaches its face before the hand could let go past "
+                         "the balance")
+    length = float(np.ptp(points @ rotation.T @ t))
+    config = replace(config, end_offset=min(config.end_offset,
+                                            config.tip_end_fraction * length))
+    grasp = pivot_grasp(points, rotation, height, a, config)
+    if hand_turned:
+        grasp = Grasp(grasp.index, grasp.pose @ np.diag([-1.0, -1.0, 1.0, 1.0]), grasp.width,
+                      grasp.contacts[::-1], grasp.patch)
+    count = max(2, int(np.ceil(np.rad2deg(release) / config.step_deg)) + 1)
+    angles = np.linspace(0.0, release, count)
+    start = pose_matrix(rotation, [xy[0], xy[1], height])
+    poses = roll_poses(start, contacts, a, angles)
+    tcp_path = hand_path(start, grasp, poses, a, angles)
+    _check_hand(points, grasp, poses, tcp_path, angles, config)
+    end_pose = roll_poses(start, contacts, a, np.array([angle]))[0]
+    edges = np.array([contact_edge(points, roll_poses(start, contacts, a, [c.start])[0], c, a)
+                      for c in contacts])
+    forces = np.full(count, config.firm_force)
+    return PivotPlan(a, float(angle), grasp, start, contacts, angles, poses, tcp_path,
+                     config.firm_force, (config.firm_force, config.firm_force),
+                     mass_estimate(points), end_pose, edges, angles.copy(), forces,
+                     release_angle=float(release))
 
 
 def hand_path(start: np.ndarray, grasp: Grasp, poses: np.ndarray, axis: np.ndarray,
@@ -555,8 +628,10 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     passes :func:`plan_pivot`'s checks: about each axis of :func:`pivot_axes`, onto each
     face of the roll (a contact's end) up to ``max_angle`` on which the cloud rests with
     a tipping angle of at least ``min_tip_deg`` (:func:`~stableplace.regrasp.support.
-    support_of`), with the hand either way round about its approach. Sorted by axis,
-    then angle; no IK (the arm's reach is the executor's)."""
+    support_of`), with the hand either way round about its approach; where the hand
+    cannot follow the turn onto the first such face past the first balance, the tip-over
+    onto it (:func:`plan_tip`). Sorted by axis, then angle; no IK (the arm's reach is the
+    executor's)."""
     from stableplace.regrasp.support import support_of
     plans = []
     for axis in pivot_axes(points, rotation):
@@ -568,14 +643,29 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
         # A noisy cloud's profile rolls over many short edges onto one face: of stops
         # within 5° of each other only the last is that face.
         ends = [e for e in ends if not any(e < f <= e + np.deg2rad(5.0) for f in ends)]
+        # A tip-over (plan_tip) lands on the first face the part rests on past its first
+        # balance: the fall goes no further.
+        balanced = [c.end for c in contacts if c.balance is not None]
+        tip_face = None
         for end in ends:
             turned = axis_rotation(axis, end) @ np.asarray(rotation)
             if support_of(points, com, turned).tip_angle < np.deg2rad(min_tip_deg):
                 continue
+            first_face = tip_face is None and bool(balanced) and end >= balanced[0] - 1e-9
+            if first_face:
+                tip_face = end
             for hand_turned in (False, True):
                 try:
                     plans.append(plan_pivot(points, com, rotation, height, axis, end, xy,
                                             config, hand_turned))
+                    continue
+                except PivotError:
+                    pass
+                if not first_face:
+                    continue
+                try:        # too small for the turned hand: let go past the balance
+                    plans.append(plan_tip(points, com, rotation, height, axis, end, xy,
+                                          config, hand_turned))
                 except PivotError:
                     continue
     return plans

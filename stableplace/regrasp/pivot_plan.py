@@ -5,7 +5,8 @@ the goal type or onto a placement from which pick-and-place reaches it.
 Cost: a pivot counts as one step, like a pick-and-place; of the reachable pivots, one
 that lands in the goal type is taken first (one step), else the first whose end pose the
 planner links to the goal (1 + its steps; at most ``max_followups`` are tried, each a
-full :meth:`~stableplace.regrasp.planner.RegraspPlanner.plan`).
+full :meth:`~stableplace.regrasp.planner.RegraspPlanner.plan`, of pivots that leave the
+start type). Tip-overs (:func:`~stableplace.regrasp.pivot.plan_tip`) are pivots here.
 
 Frames: world = table (z up, z = 0); object poses object frame → world.
 """
@@ -44,10 +45,12 @@ class PivotFirst:
 
 def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndarray,
                     goal_type: int, rng: np.random.Generator,
-                    config: PivotConfig | None = None, max_followups: int = 4) -> PivotFirst:
+                    config: PivotConfig | None = None, max_followups: int = 4,
+                    into_goal_only: bool = False) -> PivotFirst:
     """The cheapest pivot-first plan from the part at (``rotation``, ``position``) to
     ``goal_type`` (see the module's docstring); raises :class:`PlanningError` when no
-    pivot of the cloud is reachable or none leads to the goal."""
+    pivot of the cloud is reachable or none leads to the goal (with
+    ``into_goal_only``: none lands in the goal type itself)."""
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
     candidates = candidate_pivots(planner.points, planner.com, rotation, float(position[2]),
                                   xy=position[:2], config=config)
@@ -67,8 +70,23 @@ def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.
             done = Plan(goal_type, [], {"possible": False, "reason": "a pivot"},
                         [goal_type])
             return PivotFirst(pivot, path, done)
+    if into_goal_only:
+        raise PlanningError(f"no pivot into goal type {goal_type}: {len(reachable)} "
+                            "reachable pivots, none into it")
+    # A pivot that leaves the part in the type it starts in (a roll by a few degrees
+    # onto a noisy face of the cloud) changes nothing the planner has not tried.
+    start_type, _ = planner.type_of(rotation)
+    # The rest onto the surest placements first (the planner's placement quality: score
+    # times support width): a 10 mm T-nut tipped onto a leaning rest had no grasp that
+    # held it there, on its flange it has.
+    onward = []
+    for pivot, path in reachable:
+        end_type, _ = planner.type_of(pivot.end_pose[:3, :3])
+        if not planner.in_type(pivot.end_pose[:3, :3], start_type):
+            onward.append((-planner.quality.get(end_type, 0.0), len(onward), pivot, path))
+    onward = [(pivot, path) for *_, pivot, path in sorted(onward, key=lambda o: o[:2])]
     last = None
-    for pivot, path in reachable[:max_followups]:
+    for pivot, path in onward[:max_followups]:
         end = pivot.end_pose
         try:
             then = planner.plan(end[:3, :3], end[:3, 3], goal_type)

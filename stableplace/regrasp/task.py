@@ -398,14 +398,19 @@ def _add_phases(plan_data: dict, planner: RegraspPlanner, plan, rng: np.random.G
 
 
 def _execute_pivot(executor: Executor, pivot, steps: list, result: dict,
-                   config: RegraspConfig) -> list:
-    """Run the plan's pivot first (:mod:`stableplace.regrasp.pivot_execute`); its outcome
-    goes into ``result["pivot_outcome"]``. The steps after it, or none (replanned from
-    where the part lies) when it left the part off its planned end pose, which the steps
-    start from (the executor runs the pivot from the tracked pose, so a part that had
-    moved ends elsewhere too)."""
+                   config: RegraspConfig, key: str = "pivot_outcome") -> list:
+    """Run a pivot (:mod:`stableplace.regrasp.pivot_execute`): the plan's, first, its
+    outcome into ``result["pivot_outcome"]``, or one planned when a replan found no
+    pick-and-place (``key="replan_pivots"``: the pivot and its outcome appended to that
+    list). The steps after it, or none (replanned from where the part lies) when it left
+    the part off its planned end pose, which the steps start from (the executor runs the
+    pivot from the tracked pose, so a part that had moved ends elsewhere too)."""
     outcome = execute_pivot(executor, pivot)
-    result["pivot_outcome"] = outcome.to_dict()
+    if key == "pivot_outcome":
+        result[key] = outcome.to_dict()
+    else:
+        result.setdefault(key, []).append({"pivot": pivot.to_dict(),
+                                           "outcome": outcome.to_dict()})
     end = pivot.end_pose
     near = (np.linalg.norm(outcome.position - end[:3, 3]) <= config.node_distance
             and geodesic_distance(outcome.rotation, end[:3, :3])
@@ -444,19 +449,43 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
         steps = list(plan.steps)
         if pivot is not None:
             steps = _execute_pivot(executor, pivot, steps, result, config)
+        grasp_failed = False              # the last step's grasp failed on the table
         tips: dict[int, int] = {}         # placement type → times the part tipped out of it
         falls: dict[int, int] = {}        # tilted release → times it fell elsewhere
         for index in range(config.max_executed_steps):
             rotation, position = executor.object_pose()
             if planner.in_type(rotation, goal):
                 break
+            if not steps and grasp_failed and config.pivots:
+                # A grasp has already failed on the table here: a pivot straight into
+                # the goal type, where there is one, needs no grasp that lifts the part
+                # (the 10 mm T-nut slipped out of every grasp across its 6.9 mm stem).
+                try:
+                    direct = plan_with_pivot(planner, rotation, position, goal,
+                                             executor.rng, into_goal_only=True)
+                except PlanningError:
+                    direct = None
+                if direct is not None:
+                    _execute_pivot(executor, direct.pivot, [], result, config,
+                                   key="replan_pivots")
+                    grasp_failed = False
+                    continue
             if not steps:
                 try:
                     steps = list(plan_with_bridges(planner, rotation, position, goal,
                                                    config.hull_bridges).steps)
                 except PlanningError as error:
-                    reason = f"replanning after step {index}: {error}"
-                    break
+                    # No pick-and-place from where the part lies now (its grasps failed
+                    # on the table, say): a pivot from here, as at the start. It counts
+                    # as a step of the loop's budget.
+                    later, why = _pivot_first(planner, rotation, position, goal,
+                                              executor.rng, config, error)
+                    if later is None:
+                        reason = f"replanning after step {index}: {error}{why}"
+                        break
+                    steps = _execute_pivot(executor, later.pivot, list(later.then.steps),
+                                           result, config, key="replan_pivots")
+                    continue
             step = steps.pop(0)
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
@@ -469,7 +498,9 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 settle(scene.world, body, RestConfig(max_time=4.0))
                 planner.avoid_grasp(step.grasp.index)
                 steps = []
+                grasp_failed = True
                 continue
+            grasp_failed = False
             if not outcome.ok:
                 reason = outcome.reason
                 break
