@@ -667,3 +667,21 @@ def test_a_release_above_the_table_descends_to_its_pose_and_a_placement_below_it
                 < 1e-3
             scene.set_arm(q_below)
             assert np.linalg.norm(scene.tcp_pose()[1] - (target - [0.0, 0.0, depth])) < 1e-3
+
+
+def test_avoiding_a_grasp_s_contacts_drops_every_grasp_on_them_and_no_other(t_nut):
+    """After the fingers squeezed the part out of a grasp's two contacts, the replan
+    takes none of the grasps on them (closing either way round, at either depth)."""
+    obj, _, _, _, points = t_nut
+    planner = RegraspPlanner(points, oracle_types(obj), np.random.default_rng(1))
+    try:
+        first = planner.grasps[0]
+        same = {g.index for g in planner.grasps if np.array_equal(g.contacts, first.contacts)}
+        assert len(same) >= 2                   # both closing senses share the pair
+        usable_before = int(planner.usable.sum())
+        assert set(planner.avoid_contacts(first.index)) == same
+        assert int(planner.usable.sum()) == usable_before - len(same)
+        for grasp, usable in zip(planner.grasps, planner.usable):
+            assert usable == (grasp.index not in same)
+    finally:
+        planner.close()

@@ -53,7 +53,9 @@ class GraspConfig:
     #: closes onto another feature of a small part (a 10 mm T-nut's flange corner 0.7 mm
     #: in front of the tip of a grasp across its stem) wedges the part out; 1 mm is of
     #: the order of the aim's errors on the table (the part settles, the tracked re-aim).
-    closed_margin: float = 0.001
+    #: Off by default: at 0.5 mm it left the demo T-nut 3827 of 5467 candidates and cost
+    #: one of its initial placements its plan (docs/experiments/2026-12-25-small-parts.md).
+    closed_margin: float = 0.0
 
 
 @dataclass(frozen=True)

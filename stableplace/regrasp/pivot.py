@@ -103,6 +103,12 @@ class PivotConfig:
     #: across the axis, where that is less than ``end_offset``.
     release_margin_deg: float = 15.0
     tip_end_fraction: float = 0.25
+    #: N per finger of a tip-over's grip. The part turns in the pads behind the hand,
+    #: and below its balance at the release it falls back: the 10 mm T-nut standing on
+    #: its flange did so at 20 N (47° turned for 61°), lying on its side at 40 N and
+    #: 60 N (48° and 18° for 58°; the grip itself knocked it); 30 N tipped both over
+    #: (docs/experiments/2026-12-25-small-parts.md).
+    tip_force: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -547,9 +553,9 @@ def plan_tip(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: 
     end_pose = roll_poses(start, contacts, a, np.array([angle]))[0]
     edges = np.array([contact_edge(points, roll_poses(start, contacts, a, [c.start])[0], c, a)
                       for c in contacts])
-    forces = np.full(count, config.firm_force)
+    forces = np.full(count, config.tip_force)
     return PivotPlan(a, float(angle), grasp, start, contacts, angles, poses, tcp_path,
-                     config.firm_force, (config.firm_force, config.firm_force),
+                     config.tip_force, (config.tip_force, config.tip_force),
                      mass_estimate(points), end_pose, edges, angles.copy(), forces,
                      release_angle=float(release))
 

@@ -287,6 +287,19 @@ class RegraspPlanner:
         self.usable[position] = False
         self.graph.drop_grasp(grasp)
 
+    def avoid_contacts(self, grasp: int) -> list[int]:
+        """Plan no more with any grasp on the same two contacts as grasp index ``grasp``
+        (the same antipodal pair, closing either way round, at either depth), and return
+        their indices: where the fingers squeezed the part out of those contacts, the
+        others put the pads on the same spots (a 10 mm T-nut slipped out of the four
+        grasps of one pair, one after the other)."""
+        contacts = next(g.contacts for g in self.grasps if g.index == grasp)
+        same = [g.index for g, usable in zip(self.grasps, self.usable)
+                if usable and np.array_equal(g.contacts, contacts)]
+        for index in same:
+            self.avoid_grasp(index)
+        return same
+
     def avoid_release(self, release: int) -> None:
         """Plan no more with the tilted release ``release`` (:attr:`Node.release`): let
         go there, the part kept falling elsewhere than onto the goal."""

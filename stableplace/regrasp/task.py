@@ -496,7 +496,11 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 # a T-nut was knocked by one grasp twice so). The loop's step budget
                 # bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
-                planner.avoid_grasp(step.grasp.index)
+                if "closing fingers" in outcome.reason or "closed on nothing" in outcome.reason:
+                    # The contacts failed, not the way there: none of their grasps again.
+                    planner.avoid_contacts(step.grasp.index)
+                else:
+                    planner.avoid_grasp(step.grasp.index)
                 steps = []
                 grasp_failed = True
                 continue
