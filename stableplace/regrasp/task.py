@@ -496,7 +496,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 # a T-nut was knocked by one grasp twice so). The loop's step budget
                 # bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
-                if "closing fingers" in outcome.reason or "closed on nothing" in outcome.reason:
+                reason_text = outcome.reason
+                if "closing fingers" in reason_text or "closed on nothing" in reason_text:
                     # The contacts failed, not the way there: none of their grasps again.
                     planner.avoid_contacts(step.grasp.index)
                 else:
