@@ -74,6 +74,9 @@ class ExecutionConfig:
     #: stopped this lightly, so the retreat does not drag the part along (see
     #: :meth:`Executor._relax_if_stalled`)
     relax_force: float = 1.0
+    #: rad each way the last wrist joint (about the approach axis) turns the opened hand
+    #: when the part rose with it on release (see :meth:`Executor._twist_free`)
+    free_twist: float = 0.08
     retreat_distance: float = 0.05    # m back along the approach after releasing
     rise_height: float = 0.08         # m straight up after the retreat, clear of the part
     #: m straight up before the way to a pick when no way from where the hand is clears the
@@ -534,6 +537,7 @@ class Executor:
             # go, open fully and back out again.
             note("caught")
             self.move(q_open)
+            self._twist_free(q_open)
             self._fingers(MAX_OPENING, config.grip_force)
             self.wait(config.open_time)
             self._relax_if_stalled(MAX_OPENING)
@@ -555,6 +559,26 @@ class Executor:
         if self.scene.opening() < opening - 0.002 and self._held():
             self._fingers(self.scene.opening(), self.config.relax_force)
             self.wait(self.config.settle_in_hand_time)
+
+    def _twist_free(self, q_open) -> None:
+        """Turn the hand, put back at the release (``q_open``), by ``free_twist`` about its
+        approach axis one way, the other way and back (the last joint: its axis runs
+        through the TCP).
+
+        A part that rose with the opened hand hung on one fingertip with contacts of both
+        normal signs (Bullet's contacts of a convex finger on an edge of the part, with
+        normals into and out of the part), and opening fully or moving along the closing
+        axis did not free it, nor did stiffer pad contacts prevent it. Turned a few
+        degrees, the pad slides over the part and those contacts break; the part rests on
+        the table meanwhile. Measured in docs/experiments/2026-12-25-finger-contact.md."""
+        if self.config.free_twist <= 0:
+            return
+        q_open = np.asarray(q_open, dtype=float)
+        lower, upper = self.scene.limits.lower, self.scene.limits.upper
+        for sign in (1.0, -1.0, 0.0):
+            q = q_open.copy()
+            q[6] = np.clip(q[6] + sign * self.config.free_twist, lower[6], upper[6])
+            self.move(q, duration=0.3)
 
     def _retreat(self, step: Step) -> None:
         """Back out along the approach, then rise clear of the part."""
