@@ -638,22 +638,30 @@ def test_the_release_check_tells_a_part_left_on_the_table_from_one_that_rose_wit
 
 
 def test_the_twist_after_a_caught_release_leaves_a_released_part_where_it_lies():
-    """``Executor._twist_free`` (the move that frees a part caught on a fingertip) on real
-    physics: the hand, opened round a box it gripped, turns about its approach axis by
-    ``free_twist`` each way and back, ends where it began, and neither knocks the box nor
-    leaves a finger on it; the hand then rises without it."""
+    """``Executor._twist_free`` with the pads' friction anchors off (the second release
+    of a part caught on a fingertip) on real physics: the hand, opened round a box it
+    gripped, turns about its approach axis by ``free_twist`` each way and back, ends where
+    it began, and neither knocks the box nor leaves a finger on it; the hand then rises
+    without it, and with the anchors on again it still grips and lifts the box."""
     with box_under_the_open_hand() as (scene, body, executor, q, q_up):
         executor._fingers(0.0, executor.config.grip_force)
         executor.wait(0.5)
         executor._fingers(0.03, executor.config.grip_force)       # the release opening
         executor.wait(0.6)
         resting = scene.world.pose(body)
+        executor._friction_anchors(False)
         executor._twist_free(q)
         assert np.allclose(scene.arm(), q, atol=0.01)
         assert not executor._moved_since(*resting)
         assert not executor._held()
         executor.move(q_up)
         assert executor._left_on_table()
+        executor._friction_anchors(True)
+        executor.move(q)
+        executor._fingers(0.0, executor.config.grip_force)
+        executor.wait(0.5)
+        executor.move(q_up)
+        assert scene.world.pose(body)[1][2] > 0.05
 
 
 def test_a_part_rests_on_the_table_only_when_no_finger_holds_it():

@@ -537,11 +537,18 @@ class Executor:
             # go, open fully and back out again.
             note("caught")
             self.move(q_open)
-            self._twist_free(q_open)
-            self._fingers(MAX_OPENING, config.grip_force)
-            self.wait(config.open_time)
-            self._relax_if_stalled(MAX_OPENING)
-            self._retreat(step)
+            # The part hung on a pad by contacts that barely pressed: Bullet's friction
+            # anchors (the URDF's <friction_anchor/>) held it beyond Coulomb friction.
+            # Off for this second release only: with them off all along, grasps slip.
+            self._friction_anchors(False)
+            try:
+                self._twist_free(q_open)
+                self._fingers(MAX_OPENING, config.grip_force)
+                self.wait(config.open_time)
+                self._relax_if_stalled(MAX_OPENING)
+                self._retreat(step)
+            finally:
+                self._friction_anchors(True)
             if not self._left_on_table():
                 return "the part came away with the hand on release"
         return ""
@@ -559,6 +566,11 @@ class Executor:
         if self.scene.opening() < opening - 0.002 and self._held():
             self._fingers(self.scene.opening(), self.config.relax_force)
             self.wait(self.config.settle_in_hand_time)
+
+    def _friction_anchors(self, on: bool) -> None:
+        """Bullet's friction anchors on the finger pads on or off (on as the URDF loads)."""
+        for finger in FINGER_JOINTS:
+            self.client.changeDynamics(self.scene.robot, finger, frictionAnchor=int(on))
 
     def _twist_free(self, q_open) -> None:
         """Turn the hand, put back at the release (``q_open``), by ``free_twist`` about its
