@@ -577,10 +577,10 @@ class Executor:
         approach axis one way, the other way and back (the last joint: its axis runs
         through the TCP).
 
-        A part that rose with the opened hand hung on one fingertip with contacts of both
-        normal signs (Bullet's contacts of a convex finger on an edge of the part, with
-        normals into and out of the part), and opening fully or moving along the closing
-        axis did not free it, nor did stiffer pad contacts prevent it. Turned a few
+        A part that rose with the opened hand hung on one fingertip by pad contacts that
+        barely pressed, with normals both into and out of the part, and opening fully or
+        moving along the closing axis did not free it, nor did stiffer pad contacts
+        prevent it. Turned a few
         degrees, the pad slides over the part and those contacts break; the part rests on
         the table meanwhile. Measured in docs/experiments/2026-12-25-finger-contact.md."""
         if self.config.free_twist <= 0:
