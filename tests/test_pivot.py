@@ -136,6 +136,29 @@ def test_plan_pivot_refuses_a_vertical_axis():
         plan_pivot(points, com, np.eye(3), BOX[2] / 2, np.array([0.0, 0.0, 1.0]), np.pi)
 
 
+def test_the_hand_opens_to_the_widest_part_under_its_fingers():
+    # A bar with 2 mm lips at its ends, 4 mm wider than the bar: the grasp's closing line
+    # lies 10 mm from an end, the pads' strip misses the lip, the fingers do not.
+    bar = box_cloud(BOX, count=4000, seed=1)
+    lips = [box_cloud((0.002, 0.014, BOX[2]), count=400, seed=2 + k) + [x, 0.0, 0.0]
+            for k, x in enumerate((-0.0365, 0.0365))]
+    points = np.vstack([bar, *lips])
+    plan = plan_pivot(points, com_estimate(points), np.eye(3), BOX[2] / 2,
+                      np.array([0.0, 1.0, 0.0]), np.pi)
+    assert plan.grasp.width == pytest.approx(0.014, abs=5e-4)
+    # Without the lips the same grasp closes on the bar's own 10 mm.
+    plain = plan_pivot(bar, com_estimate(bar), np.eye(3), BOX[2] / 2,
+                       np.array([0.0, 1.0, 0.0]), np.pi)
+    assert plain.grasp.width == pytest.approx(BOX[1], abs=5e-4)
+
+
+def test_a_pivot_grip_wider_than_the_hand_opens_is_refused():
+    points = box_cloud((0.075, 0.085, 0.008), count=4000, seed=1)
+    with pytest.raises(PivotError, match="wider than the hand opens"):
+        plan_pivot(points, com_estimate(points), np.eye(3), 0.004,
+                   np.array([0.0, 1.0, 0.0]), np.pi)
+
+
 @pytest.fixture(scope="module")
 def key():
     """A test key observed lying flat, yawed so that its length runs along world y (the

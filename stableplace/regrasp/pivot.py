@@ -45,12 +45,13 @@ from scipy.spatial.transform import Rotation
 
 from stableplace.errors import StableplaceError
 from stableplace.geometry.rotations import pose_matrix
-from stableplace.grasping.candidates import Grasp, contact_patches
+from stableplace.grasping.candidates import HAND_OPENING, Grasp, contact_patches
 from stableplace.grasping.hand import (
     FINGER_LENGTH,
     FINGER_START,
     PAD_HALF_WIDTH,
     TCP_OFFSET,
+    finger_hull,
     hand_clear_of_cloud,
     hand_lowest_height,
 )
@@ -67,6 +68,8 @@ PAD_TORSION = 0.03 * 0.5 + 2e-4 * 2.0
 PAD_FRICTION = 1.0
 #: Part–table friction coefficient (0.5·0.5).
 TABLE_FRICTION = 0.25
+#: m the hand opens beyond the grip width before it closes on a pivot's grasp.
+OPEN_MARGIN = 0.004
 
 
 class PivotError(StableplaceError):
@@ -85,6 +88,8 @@ class PivotConfig:
     table_margin: float = 0.001
     #: m, half the pads' width across the part (the slab of points the fingers squeeze)
     pad_half_width: float = PAD_HALF_WIDTH
+    #: m beyond the fingers' depth whose points also set the hand's opening
+    finger_margin: float = 0.001
     #: grip force chosen at this fraction of the way from the window's low end to its
     #: high end (log scale). At the low end: measured, the turn stalls well below the
     #: high end on a flanged block bearing (0.6 N turns it, 0.9 N does not, the window
@@ -392,10 +397,12 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
                 config: PivotConfig) -> Grasp:
     """The top-down grasp of a pivot about the world ``axis``: closing along the axis,
     approach straight down, its closing line ``end_offset`` from the end of the part
-    opposite the pivot (the −t end), centred on the points within the pads' half width of
-    that line; the TCP as low as the fingertips' clearance allows, but not below the
-    squeezed slab's middle. Returned in the object frame of the placement (``rotation``,
-    origin ``height`` above the table)."""
+    opposite the pivot (the −t end), open to the points under the whole fingers (their
+    depth plus ``finger_margin`` either side of that line) and centred on them; the TCP as
+    low as the fingertips' clearance allows, but not below the squeezed slab's (the pads'
+    strip's) middle. Returned in the object frame of the placement (``rotation``, origin
+    ``height`` above the table). Raises :class:`PivotError` where no point lies under the
+    pads or the grip and ``OPEN_MARGIN`` are wider than the hand opens."""
     a, t = profile_frame(axis)
     rotation = np.asarray(rotation, dtype=float)
     world = np.asarray(points, dtype=float) @ rotation.T + [0.0, 0.0, height]
@@ -404,8 +411,14 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
     slab = world[np.abs(s - line) <= config.pad_half_width]
     if len(slab) < 3:
         raise PivotError("no points under the pads at the grasp")
-    along = slab @ a
+    # The hand opens to the widest part under its whole fingers, not only under the
+    # pads: a flanged block bearing's end, 1 mm wider than the pads' strip, was in the
+    # fingers of every pivot.
+    under = world[np.abs(s - line) <= _finger_half_depth() + config.finger_margin] @ a
+    along = np.concatenate([slab @ a, under])
     width = float(np.ptp(along))
+    if width + OPEN_MARGIN > HAND_OPENING:
+        raise PivotError(f"the grip ({1000 * width:.0f} mm) is wider than the hand opens")
     middle = 0.5 * (slab[:, 2].min() + slab[:, 2].max())
     tip = FINGER_START + FINGER_LENGTH - TCP_OFFSET          # tips beyond the TCP
     tcp_height = max(middle, tip + config.tip_clearance)
@@ -423,6 +436,11 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
     contacts = (contacts_world - [0.0, 0.0, height]) @ rotation
     patch = float(contact_patches(pose[None], np.asarray(points, dtype=float))[0])
     return Grasp(-1, pose, width, contacts, patch)
+
+
+def _finger_half_depth() -> float:
+    """m, half the fingers' depth across the closing direction (TCP x), at their root."""
+    return float(np.abs(finger_hull()[0][:, 0]).max())
 
 
 def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: float,
@@ -492,7 +510,7 @@ def _check_hand(points: np.ndarray, grasp: Grasp, poses: np.ndarray, tcp_path: n
     """Raise :class:`PivotError` where the hand (open to the grip width) holds a cloud
     point or comes nearer the table than ``table_margin`` at some pose of the path."""
     in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
-    clear = hand_clear_of_cloud(in_hand, points, grasp.width + 0.004)
+    clear = hand_clear_of_cloud(in_hand, points, grasp.width + OPEN_MARGIN)
     if not clear.all():
         bad = int(np.argmin(clear))
         raise PivotError(f"the hand runs into the part {np.rad2deg(angles[bad]):.0f}° into "
