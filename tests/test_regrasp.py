@@ -12,7 +12,7 @@ from clouds import box_cloud
 from scipy.spatial.transform import Rotation
 
 from stableplace.geometry.pose import Pose
-from stableplace.geometry.rotations import angle_between, gravity_direction
+from stableplace.geometry.rotations import angle_between, geodesic_distance, gravity_direction
 from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
@@ -149,6 +149,27 @@ def test_the_flip_has_no_one_step_solution(oracle_plan):
     planner, plan, goal = oracle_plan
     assert not plan.one_step["possible"]
     assert planner.graph.one_step_goals(goal) == []
+
+
+def test_moves_within_a_type_pick_the_part_and_place_it_in_its_own_type_elsewhere(
+        oracle_plan, t_nut):
+    planner, _, _ = oracle_plan
+    _, _, rotation, position, _ = t_nut
+    start_type, _ = planner.type_of(rotation)
+    moves = planner.moves_within_type(rotation, position)
+    assert moves
+    for move in moves:
+        [step] = move.steps
+        assert step.pick.type == step.place.type == start_type
+        assert planner.in_type(step.place.rotation, start_type)
+        # The one grasp is feasible (IK, collisions) where the part lies and where it goes.
+        assert step.grasp.index in step.pick.feasible
+        assert step.grasp.index in step.place.feasible
+    # Elsewhere: another yaw or another table position than where the part lies.
+    moved = [np.linalg.norm(m.steps[0].place.position[:2] - position[:2]) > 0.01
+             or geodesic_distance(m.steps[0].place.rotation, rotation) > np.deg2rad(10.0)
+             for m in moves]
+    assert all(moved)
 
 
 def test_an_object_already_in_the_goal_type_needs_no_step(oracle_plan, t_nut):

@@ -68,8 +68,10 @@ PAD_TORSION = 0.03 * 0.5 + 2e-4 * 2.0
 PAD_FRICTION = 1.0
 #: Part–table friction coefficient (0.5·0.5).
 TABLE_FRICTION = 0.25
-#: m the hand opens beyond the grip width before it closes on a pivot's grasp.
+#: m the hand model opens beyond the grip width in the checks (the hand itself opens
+#: 2 cm wider, up to its 8 cm: ``Grasp.opening``), and the least it must open beyond it.
 OPEN_MARGIN = 0.004
+MIN_OPEN_MARGIN = 0.002
 
 
 class PivotError(StableplaceError):
@@ -82,6 +84,11 @@ class PivotConfig:
     step_deg: float = 2.0
     #: m from the end of the part away from the pivot to the grasp's closing line
     end_offset: float = 0.010
+    #: m, closer to the far end, tried in turn by :func:`candidate_pivots` where the hand
+    #: at ``end_offset`` fails a check: a part stood on its end lifts a grasp near its
+    #: far end higher above the table (a 42 mm tapping screw stood onto its head put the
+    #: palm into the table gripped 10 mm from its tip, not 5 mm from it)
+    closer_end_offsets: tuple = (0.005,)
     #: m the fingertips keep above the table when the hand grips the part lying down
     tip_clearance: float = 0.003
     #: m the whole hand keeps above the table along the path
@@ -402,7 +409,7 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
     low as the fingertips' clearance allows, but not below the squeezed slab's (the pads'
     strip's) middle. Returned in the object frame of the placement (``rotation``, origin
     ``height`` above the table). Raises :class:`PivotError` where no point lies under the
-    pads or the grip and ``OPEN_MARGIN`` are wider than the hand opens."""
+    pads or the grip and ``MIN_OPEN_MARGIN`` are wider than the hand opens."""
     a, t = profile_frame(axis)
     rotation = np.asarray(rotation, dtype=float)
     world = np.asarray(points, dtype=float) @ rotation.T + [0.0, 0.0, height]
@@ -417,7 +424,7 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
     under = world[np.abs(s - line) <= _finger_half_depth() + config.finger_margin] @ a
     along = np.concatenate([slab @ a, under])
     width = float(np.ptp(along))
-    if width + OPEN_MARGIN > HAND_OPENING:
+    if width + MIN_OPEN_MARGIN > HAND_OPENING:
         raise PivotError(f"the grip ({1000 * width:.0f} mm) is wider than the hand opens")
     middle = 0.5 * (slab[:, 2].min() + slab[:, 2].max())
     tip = FINGER_START + FINGER_LENGTH - TCP_OFFSET          # tips beyond the TCP
@@ -510,7 +517,8 @@ def _check_hand(points: np.ndarray, grasp: Grasp, poses: np.ndarray, tcp_path: n
     """Raise :class:`PivotError` where the hand (open to the grip width) holds a cloud
     point or comes nearer the table than ``table_margin`` at some pose of the path."""
     in_hand = np.linalg.inv(poses) @ tcp_path           # grasps in the object frame
-    clear = hand_clear_of_cloud(in_hand, points, grasp.width + OPEN_MARGIN)
+    clear = hand_clear_of_cloud(in_hand, points,
+                                min(grasp.width + OPEN_MARGIN, HAND_OPENING))
     if not clear.all():
         bad = int(np.argmin(clear))
         raise PivotError(f"the hand runs into the part {np.rad2deg(angles[bad]):.0f}° into "
@@ -652,11 +660,15 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
     passes :func:`plan_pivot`'s checks: about each axis of :func:`pivot_axes`, onto each
     face of the roll (a contact's end) up to ``max_angle`` on which the cloud rests with
     a tipping angle of at least ``min_tip_deg`` (:func:`~stableplace.regrasp.support.
-    support_of`), with the hand either way round about its approach; where the hand
+    support_of`), with the hand either way round about its approach, gripped
+    ``end_offset`` from the far end or, where that fails, at the first of
+    ``closer_end_offsets`` that passes; where the hand
     cannot follow the turn onto the first such face past the first balance, the tip-over
     onto it (:func:`plan_tip`). Sorted by axis, then angle; no IK (the arm's reach is the
     executor's)."""
     from stableplace.regrasp.support import support_of
+    config = config or PivotConfig()
+    offsets = [config] + [replace(config, end_offset=o) for o in config.closer_end_offsets]
     plans = []
     for axis in pivot_axes(points, rotation):
         try:
@@ -679,17 +691,23 @@ def candidate_pivots(points: np.ndarray, com: np.ndarray, rotation: np.ndarray,
             if first_face:
                 tip_face = end
             for hand_turned in (False, True):
-                try:
-                    plans.append(plan_pivot(points, com, rotation, height, axis, end, xy,
-                                            config, hand_turned))
-                    continue
-                except PivotError:
-                    pass
-                if not first_face:
-                    continue
-                try:        # too small for the turned hand: let go past the balance
-                    plans.append(plan_tip(points, com, rotation, height, axis, end, xy,
-                                          config, hand_turned))
-                except PivotError:
-                    continue
+                plan = _first_plan(plan_pivot, offsets, points, com, rotation, height, axis,
+                                   end, xy, hand_turned)
+                if plan is None and first_face:
+                    # too small for the turned hand: let go past the balance
+                    plan = _first_plan(plan_tip, offsets, points, com, rotation, height,
+                                       axis, end, xy, hand_turned)
+                if plan is not None:
+                    plans.append(plan)
     return plans
+
+
+def _first_plan(planner, configs: list[PivotConfig], *args) -> PivotPlan | None:
+    """``planner(*args[:-1], config, args[-1])`` (:func:`plan_pivot` or
+    :func:`plan_tip`) with the first of ``configs`` that passes its checks, or None."""
+    for config in configs:
+        try:
+            return planner(*args[:-1], config, args[-1])
+        except PivotError:
+            continue
+    return None

@@ -6,7 +6,12 @@ Cost: a pivot counts as one step, like a pick-and-place; of the reachable pivots
 that lands in the goal type is taken first (one step), else the first whose end pose the
 planner links to the goal (1 + its steps; at most ``max_followups`` are tried, each a
 full :meth:`~stableplace.regrasp.planner.RegraspPlanner.plan`, of pivots that leave the
-start type). Tip-overs (:func:`~stableplace.regrasp.pivot.plan_tip`) are pivots here.
+start type). Where none from the part's pose does, the same from the placements of its
+own type one pick-and-place away (other yaws and table positions:
+:meth:`~stableplace.regrasp.planner.RegraspPlanner.moves_within_type`, at most
+``max_moves`` of them): a pivot about an axis that points at the robot's base is out of
+the wrist's reach, turned by a yaw it is not. Tip-overs
+(:func:`~stableplace.regrasp.pivot.plan_tip`) are pivots here.
 
 Frames: world = table (z up, z = 0); object poses object frame → world.
 """
@@ -25,17 +30,28 @@ from stableplace.regrasp.planner import Plan, RegraspPlanner
 
 @dataclass
 class PivotFirst:
-    """A pivot, its joint path (the planning scene's IK along its TCP path), and the
+    """A pivot, its joint path (the planning scene's IK along its TCP path), the
     pick-and-place plan from where it leaves the part (no steps when it lands in the goal
-    type)."""
+    type), and the move within the part's type that comes before it (None: the pivot
+    starts where the part lies)."""
 
     pivot: PivotPlan
     joint_path: list
     then: Plan
+    before: Plan | None = None
 
     @property
     def steps(self) -> int:
-        return 1 + len(self.then.steps)
+        return len(self.before_steps) + 1 + len(self.then.steps)
+
+    @property
+    def before_steps(self) -> list:
+        return [] if self.before is None else list(self.before.steps)
+
+    def actions(self) -> list:
+        """What to execute, in order: the steps before the pivot, the pivot, the steps
+        after it."""
+        return [*self.before_steps, self.pivot, *self.then.steps]
 
     def to_dict(self) -> dict:
         return {**self.pivot.to_dict(),
@@ -46,11 +62,38 @@ class PivotFirst:
 def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndarray,
                     goal_type: int, rng: np.random.Generator,
                     config: PivotConfig | None = None, max_followups: int = 4,
-                    into_goal_only: bool = False) -> PivotFirst:
+                    into_goal_only: bool = False, max_moves: int = 6) -> PivotFirst:
     """The cheapest pivot-first plan from the part at (``rotation``, ``position``) to
-    ``goal_type`` (see the module's docstring); raises :class:`PlanningError` when no
-    pivot of the cloud is reachable or none leads to the goal (with
-    ``into_goal_only``: none lands in the goal type itself)."""
+    ``goal_type``, from there or after a move within its type (see the module's
+    docstring); raises :class:`PlanningError` when no pivot of the cloud is reachable or
+    none leads to the goal (with ``into_goal_only``: none lands in the goal type
+    itself), from there and from each move tried."""
+    try:
+        return _pivot_from(planner, rotation, position, goal_type, rng, config,
+                           max_followups, into_goal_only)
+    except PlanningError as error:
+        here = error
+    if max_moves <= 0:
+        raise here
+    moves = planner.moves_within_type(rotation, position)
+    for move in moves[:max_moves]:
+        place = move.steps[0].place
+        try:
+            found = _pivot_from(planner, place.rotation, place.position, goal_type, rng,
+                                config, max_followups, into_goal_only)
+        except PlanningError:
+            continue
+        found.before = move
+        return found
+    tried = min(len(moves), max_moves)
+    raise PlanningError(f"{here}; nor from {tried} placement{'s' if tried != 1 else ''} of "
+                        "its type one pick-and-place away")
+
+
+def _pivot_from(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndarray,
+                goal_type: int, rng: np.random.Generator, config: PivotConfig | None,
+                max_followups: int, into_goal_only: bool) -> PivotFirst:
+    """:func:`plan_with_pivot` from the part's pose itself."""
     rotation, position = np.asarray(rotation, float), np.asarray(position, float)
     candidates = candidate_pivots(planner.points, planner.com, rotation, float(position[2]),
                                   xy=position[:2], config=config)

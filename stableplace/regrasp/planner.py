@@ -25,7 +25,7 @@ import networkx as nx
 import numpy as np
 
 from stableplace.geometry.convex_pieces import convex_pieces
-from stableplace.geometry.rotations import gravity_direction
+from stableplace.geometry.rotations import geodesic_distance, gravity_direction
 from stableplace.grasping.approach import piece_surface_points
 from stableplace.grasping.candidates import Grasp, GraspConfig, sample_grasps
 from stableplace.grasping.feasibility import (
@@ -502,6 +502,35 @@ class RegraspPlanner:
                 last = error
         how = "" if len(drops) == 1 else ", touching the table or let go above it"
         raise PlanningError(f"{plain}; with tilted releases into it{how}: {last}")
+
+    def moves_within_type(self, rotation: np.ndarray, position: np.ndarray,
+                          apart: tuple[float, float] = (0.01, 10.0)) -> list[Plan]:
+        """One-step plans that pick the object at (rotation, position) and place it in its
+        own type again, at the type's other yaws and table positions (the planner's
+        nodes of that type, but those within ``apart`` = (m, degrees) of where it lies),
+        in the nodes' order: a pivot out of reach here can be in reach there
+        (:func:`~stableplace.regrasp.pivot_plan.plan_with_pivot`)."""
+        rotation, position = np.asarray(rotation, float), np.asarray(position, float)
+        check_reach(self.scene.base, position + rotation @ self.centre)
+        start_type, _ = self.type_of(rotation)
+        initial = Node(INITIAL, start_type, rotation, position)
+        self._evaluated.pop(INITIAL, None)
+        initial_mask = self._prefilter(rotation, position)
+        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
+        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        worth = initial_mask & self.masks[start_type]
+        self._evaluate(initial, worth)
+        moves = []
+        for node in self._nodes(start_type, (position + rotation @ self.centre)[:2]):
+            if (np.linalg.norm(node.position[:2] - position[:2]) <= apart[0]
+                    and geodesic_distance(node.rotation, rotation) <= np.deg2rad(apart[1])):
+                continue
+            self._evaluate(node, worth)
+            if self.graph.edge_grasps(INITIAL, node.id):
+                moves.append(Plan(start_type, self._steps([INITIAL, node.id]),
+                                  {"possible": True, "reason": "a move within its type"},
+                                  [INIT_GROUP, start_type]))
+        return moves
 
     def _search(self, initial: Node, initial_mask: np.ndarray, goal_type: int,
                 max_steps: int, tilted: bool, drop: float = 0.0) -> Plan:

@@ -82,6 +82,8 @@ def regrasp_object(source, goal="flip", execute=False, gui=False, placements="pr
         steps = len(data["plan"]["steps"])
         one = data["one_step"]
         pivot = "a pivot on the table, then " if data["plan"].get("pivot") else ""
+        if data["plan"].get("before_pivot"):
+            pivot = "a move within its placement type, " + pivot
         data["summary"] = (f"{pivot}{steps}-step plan to type {data['goal_type']} "
                            f"(one step {'possible' if one['possible'] else 'impossible'})")
         if execute:

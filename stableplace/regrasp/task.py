@@ -27,6 +27,7 @@ from stableplace.regrasp.placements import (
     predicted_types,
     snap_to_faces,
 )
+from stableplace.regrasp.pivot import PivotPlan
 from stableplace.regrasp.pivot_execute import execute_pivot
 from stableplace.regrasp.pivot_plan import plan_with_pivot
 from stableplace.regrasp.plan_file import phase_dict, robot_dict
@@ -318,17 +319,23 @@ def run_regrasp(obj, points: np.ndarray, types: list[PlacementType], pose_in: Po
             result["types"] = [t.to_dict() for t in planner.types.values()]
         result["plan"] = plan.to_dict()
         result["plan"]["pivot"] = None if pivot is None else pivot.to_dict()
+        # A move within the part's type that brings the pivot into the arm's reach.
+        before = None if pivot is None else pivot.before
+        result["plan"]["before_pivot"] = None if before is None else before.to_dict()
         result["one_step"] = plan.one_step
         result["reason"] = ""
         if trajectories:
             start = time.perf_counter()
             _add_phases(result["plan"], planner, plan, rng, config, table_from_input)
+            if before is not None:
+                _add_phases(result["plan"]["before_pivot"], planner, before, rng, config,
+                            table_from_input)
             result["timings"]["trajectories"] = round(time.perf_counter() - start, 3)
         if execute and not (only_constrained and plan.one_step["possible"]):
             start = time.perf_counter()
             _execute(obj, planner, plan, rotation_in, position_in, goal_id, result, gui,
                      config, mesh_pose, recorder,
-                     pivot=None if pivot is None else pivot.pivot)
+                     pivot=pivot)
             result["timings"]["execute"] = round(time.perf_counter() - start, 3)
         return result
     finally:
@@ -447,8 +454,13 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                             object_frame=None if mesh_pose is None else mesh_pose.matrix)
         reason = ""
         steps = list(plan.steps)
-        if pivot is not None:
-            steps = _execute_pivot(executor, pivot, steps, result, config)
+        # The plan's pivot (a PivotFirst): run now, or queued after its move within the
+        # part's type; the loop runs a queued pivot (a PivotPlan) where it comes up.
+        plan_pivot = None if pivot is None else pivot.pivot
+        if pivot is not None and pivot.before is None:
+            steps = _execute_pivot(executor, pivot.pivot, steps, result, config)
+        elif pivot is not None:
+            steps = pivot.actions()
         grasp_failed = False              # the last step's grasp failed on the table
         tips: dict[int, int] = {}         # placement type → times the part tipped out of it
         falls: dict[int, int] = {}        # tilted release → times it fell elsewhere
@@ -466,10 +478,8 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 except PlanningError:
                     direct = None
                 if direct is not None:
-                    _execute_pivot(executor, direct.pivot, [], result, config,
-                                   key="replan_pivots")
+                    steps = direct.actions()
                     grasp_failed = False
-                    continue
             if not steps:
                 try:
                     steps = list(plan_with_bridges(planner, rotation, position, goal,
@@ -483,10 +493,13 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                     if later is None:
                         reason = f"replanning after step {index}: {error}{why}"
                         break
-                    steps = _execute_pivot(executor, later.pivot, list(later.then.steps),
-                                           result, config, key="replan_pivots")
-                    continue
+                    steps = later.actions()
             step = steps.pop(0)
+            if isinstance(step, PivotPlan):
+                steps = _execute_pivot(executor, step, steps, result, config,
+                                       key="pivot_outcome" if step is plan_pivot
+                                       else "replan_pivots")
+                continue
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
             if outcome.retry:
