@@ -239,6 +239,8 @@ def test_regrasp_plans_and_runs_a_pivot_where_pick_and_place_has_none(key):
     assert result["plan"]["steps"] == [] and result["executed"] == []
     pivot = result["plan"]["pivot"]
     assert pivot is not None and result["one_step"]["possible"] is False
+    assert pivot["end_type"] == result["goal_type"]
+    assert result["plan"]["before_pivot"] is None      # the key's pivot is in reach
     assert len(pivot["joint_path"]) == len(pivot["tcp_path"])
     assert result["pivot_outcome"]["ok"], result["pivot_outcome"]["reason"]
     assert result["success"], result["reason"]

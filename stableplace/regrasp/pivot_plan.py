@@ -39,6 +39,8 @@ class PivotFirst:
     joint_path: list
     then: Plan
     before: Plan | None = None
+    #: the placement type the pivot leaves the part in
+    end_type: int | None = None
 
     @property
     def steps(self) -> int:
@@ -56,7 +58,7 @@ class PivotFirst:
     def to_dict(self) -> dict:
         return {**self.pivot.to_dict(),
                 "joint_path": np.round(np.array(self.joint_path), 6).tolist(),
-                "end_type": self.then.type_sequence[0] if self.then.type_sequence else None}
+                "end_type": self.end_type}
 
 
 def plan_with_pivot(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndarray,
@@ -112,7 +114,7 @@ def _pivot_from(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndar
         if planner.in_type(pivot.end_pose[:3, :3], goal_type):
             done = Plan(goal_type, [], {"possible": False, "reason": "a pivot"},
                         [goal_type])
-            return PivotFirst(pivot, path, done)
+            return PivotFirst(pivot, path, done, end_type=goal_type)
     if into_goal_only:
         raise PlanningError(f"no pivot into goal type {goal_type}: {len(reachable)} "
                             "reachable pivots, none into it")
@@ -136,7 +138,7 @@ def _pivot_from(planner: RegraspPlanner, rotation: np.ndarray, position: np.ndar
         except PlanningError as error:
             last = error
             continue
-        return PivotFirst(pivot, path, then)
+        return PivotFirst(pivot, path, then, end_type=planner.type_of(end[:3, :3])[0])
     raise PlanningError(f"no pivot leads to goal type {goal_type}: {len(reachable)} "
                         f"reachable pivots, none into it, none to a placement linked to it"
                         + (f" ({last})" if last else ""))
