@@ -28,6 +28,7 @@ from stableplace.regrasp.pivot import (
     roll_poses_naive,
 )
 from stableplace.regrasp.pivot_execute import execute_pivot, joint_path, table_motion, turn_about
+from stableplace.regrasp.pivot_plan import plan_with_pivot
 from stableplace.regrasp.placements import flip_type, oracle_types
 from stableplace.regrasp.planner import RegraspPlanner
 from stableplace.regrasp.support import com_estimate, table_contact_points
@@ -245,6 +246,35 @@ def test_regrasp_plans_and_runs_a_pivot_where_pick_and_place_has_none(key):
     assert result["pivot_outcome"]["ok"], result["pivot_outcome"]["reason"]
     assert result["success"], result["reason"]
     assert result["final"]["angle_to_goal_deg"] < 15.0
+
+
+def test_a_pivot_out_of_reach_where_the_part_lies_comes_after_a_move_within_its_type():
+    # The test clamp lying as observed: no pivot from its pose passes; from placements of
+    # its type one pick-and-place away (other yaws and table positions), one does.
+    obj = make_part("clamp", 0, "test")
+    cloud, pose = observe(obj, seed=0)
+    points = pose.to_local(cloud.points)
+    points = np.vstack([points, table_contact_points(points, gravity_direction(pose.rotation))])
+    types = oracle_types(obj)
+    planner = RegraspPlanner(points, types, np.random.default_rng(0))
+    try:
+        goal = flip_type(types, pose.rotation).id
+        with pytest.raises(PlanningError, match="pivot"):
+            plan_with_pivot(planner, pose.rotation, pose.translation, goal,
+                            np.random.default_rng(1), max_moves=0)
+        found = plan_with_pivot(planner, pose.rotation, pose.translation, goal,
+                                np.random.default_rng(1))
+        [move] = found.before.steps
+        start_type, _ = planner.type_of(pose.rotation)
+        assert move.pick.type == move.place.type == start_type
+        assert move.grasp.index in move.pick.feasible and move.grasp.index in move.place.feasible
+        # The pivot starts where the move leaves the part, and the actions run in order.
+        assert np.allclose(found.pivot.start_pose[:3, :3], move.place.rotation, atol=1e-9)
+        assert np.allclose(found.pivot.start_pose[:3, 3], move.place.position, atol=1e-9)
+        assert found.actions() == [move, found.pivot, *found.then.steps]
+        assert found.steps == 2 + len(found.then.steps)
+    finally:
+        planner.close()
 
 
 def test_a_moved_plan_keeps_the_hand_path_on_the_part():
