@@ -130,16 +130,23 @@ def hand_clear_of_cloud(grasp_poses: np.ndarray, points: np.ndarray, opening,
                         margin: float = 0.001, chunk: int = 1024) -> np.ndarray:
     """(G,) mask of grasps (object-frame TCP poses) whose hand, open to ``opening`` (a
     number or one per grasp), holds no cloud point."""
-    openings = np.broadcast_to(np.asarray(opening, dtype=float), (len(grasp_poses),))
     clear = np.ones(len(grasp_poses), dtype=bool)
-    for value in np.unique(openings):
-        for index in np.array_split(np.flatnonzero(openings == value),
-                                    max(1, int(np.ceil(np.sum(openings == value) / chunk)))):
-            if len(index) == 0:
-                continue
-            x, y, z = points_in_frames(grasp_poses[index], points)
-            clear[index] = ~_inside_hand(x, y, z, float(value), margin).any(axis=1)
+    for value, index in _chunks_by_value(opening, len(grasp_poses), chunk):
+        x, y, z = points_in_frames(grasp_poses[index], points)
+        clear[index] = ~_inside_hand(x, y, z, value, margin).any(axis=1)
     return clear
+
+
+def _chunks_by_value(values, count: int, chunk: int):
+    """(value, indices) of ``values`` (a number or ``count`` of them), each distinct value's
+    indices in runs of at most ``chunk``: the hand model is built once per value, and a
+    run's (chunk, N) coordinate arrays stay small."""
+    values = np.broadcast_to(np.asarray(values, dtype=float), (count,))
+    for value in np.unique(values):
+        same = np.flatnonzero(values == value)
+        for index in np.array_split(same, max(1, int(np.ceil(len(same) / chunk)))):
+            if len(index):
+                yield float(value), index
 
 
 def pregrasp_opening(width, margin: float = 0.02, maximum: float = 0.08):
@@ -184,15 +191,9 @@ def fingers_clear_when_closed(grasp_poses: np.ndarray, points: np.ndarray, width
     flange's top corner, 1.5 mm wider than the stem, lay 0.7 mm in front of a fingertip,
     and the aim's errors on the table (the TCP went 1.8 mm off the plan) put the tip on it;
     the part was squeezed out (docs/experiments/2026-12-25-small-parts.md)."""
-    widths = np.broadcast_to(np.asarray(widths, dtype=float), (len(grasp_poses),))
     clear = np.ones(len(grasp_poses), dtype=bool)
-    for value in np.unique(widths):
-        for index in np.array_split(np.flatnonzero(widths == value),
-                                    max(1, int(np.ceil(np.sum(widths == value) / chunk)))):
-            if len(index) == 0:
-                continue
-            x, y, z = points_in_frames(grasp_poses[index], points)
-            outside = np.abs(y) > value / 2.0 + behind
-            hit = _inside_hand(x, y, z, float(value), margin) & outside
-            clear[index] = ~hit.any(axis=1)
+    for value, index in _chunks_by_value(widths, len(grasp_poses), chunk):
+        x, y, z = points_in_frames(grasp_poses[index], points)
+        outside = np.abs(y) > value / 2.0 + behind
+        clear[index] = ~(_inside_hand(x, y, z, value, margin) & outside).any(axis=1)
     return clear

@@ -136,7 +136,8 @@ class Pipeline:
             return model(points[None], noise)[0]
 
     def distinct(self, rotations: torch.Tensor) -> torch.Tensor:
-        """Generated rotations without yaw-equivalent near-duplicates (:func:`prune_orientations`)."""
+        """Generated rotations without yaw-equivalent near-duplicates
+        (:func:`prune_orientations`)."""
         return rotations[prune_orientations(rotations, self.config.duplicate_deg,
                                             self.config.max_orientations)]
 

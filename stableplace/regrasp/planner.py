@@ -480,13 +480,7 @@ class RegraspPlanner:
         if self.in_type(rotation, goal_type):
             return Plan(goal_type, [], {"possible": True, "reason": "already in goal type"},
                         [INIT_GROUP])
-        check_reach(self.scene.base, position + rotation @ self.centre)
-        initial_type, _ = self.type_of(rotation)
-        initial = Node(INITIAL, initial_type, rotation, position)
-        self._evaluated.pop(INITIAL, None)
-        initial_mask = self._prefilter(rotation, position)
-        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
-        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        initial, initial_mask = self._initial(rotation, position)
         try:
             return self._search(initial, initial_mask, goal_type, max_steps, tilted=False)
         except PlanningError as error:
@@ -503,6 +497,18 @@ class RegraspPlanner:
         how = "" if len(drops) == 1 else ", touching the table or let go above it"
         raise PlanningError(f"{plain}; with tilted releases into it{how}: {last}")
 
+    def _initial(self, rotation: np.ndarray, position: np.ndarray) -> tuple[Node, np.ndarray]:
+        """The object's pose as the graph's initial node (replacing the last one, its
+        grasps not yet checked) and its stage 1–2 grasp mask; raises
+        :class:`PlanningError` where the arm cannot reach it."""
+        check_reach(self.scene.base, position + rotation @ self.centre)
+        initial = Node(INITIAL, self.type_of(rotation)[0], rotation, position)
+        self._evaluated.pop(INITIAL, None)
+        initial_mask = self._prefilter(rotation, position)
+        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
+        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        return initial, initial_mask
+
     def moves_within_type(self, rotation: np.ndarray, position: np.ndarray,
                           apart: tuple[float, float] = (0.01, 10.0)) -> list[Plan]:
         """One-step plans that pick the object at (rotation, position) and place it in its
@@ -511,13 +517,8 @@ class RegraspPlanner:
         in the nodes' order: a pivot out of reach here can be in reach there
         (:func:`~stableplace.regrasp.pivot_plan.plan_with_pivot`)."""
         rotation, position = np.asarray(rotation, float), np.asarray(position, float)
-        check_reach(self.scene.base, position + rotation @ self.centre)
-        start_type, _ = self.type_of(rotation)
-        initial = Node(INITIAL, start_type, rotation, position)
-        self._evaluated.pop(INITIAL, None)
-        initial_mask = self._prefilter(rotation, position)
-        self.graph.add(initial, self.rng, worth=np.zeros(len(self.grasps), dtype=bool))
-        self._evaluated[INITIAL] = np.zeros(len(self.grasps), dtype=bool)
+        initial, initial_mask = self._initial(rotation, position)
+        start_type = initial.type
         worth = initial_mask & self.masks[start_type]
         self._evaluate(initial, worth)
         moves = []
