@@ -3,9 +3,10 @@
 Grasp frame (= the Panda's TCP frame, :mod:`stableplace.sim.robot`): origin midway
 between the two contact points (or up to ``GraspConfig.depths`` behind it along the
 approach, so that the contacts sit nearer the fingertips), z the approach direction
-(from the hand towards the object), y the closing axis (the line through the contacts), x = y × z. A grasp is the 4×4
-pose of that frame in the *object* frame, so it stays valid wherever the object is placed:
-its world pose in a placement (R, t) is T(R, t) · grasp.
+(from the hand towards the object), y the closing axis (the line through the contacts),
+x = y × z. A grasp is the 4×4 pose of that frame in the *object* frame, so it stays
+valid wherever the object is placed: its world pose in a placement (R, t) is
+T(R, t) · grasp.
 
 Candidates are pairs of cloud points whose outward normals oppose along the line joining
 them within a friction cone, not farther apart than the open hand allows, each with several
