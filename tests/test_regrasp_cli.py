@@ -150,12 +150,17 @@ def test_the_summary_counts_the_successes_a_tip_into_the_goal_made():
                 "reason": "tipped", "unchecked_transits": 2},
                {"success": True, "ended_by_tip": False, "pivoted": True, "steps": 0,
                 "time": 1.0, "reason": ""},
+               {"success": True, "pivoted": True, "moved_before_pivot": True, "steps": 1,
+                "time": 1.0, "reason": ""},
+               {"success": False, "pivoted": True, "moved_before_pivot": True, "steps": 1,
+                "time": 1.0, "reason": "no plan"},
                {"success": None, "steps": 0, "reason": "every draw was solvable in one step"}]
     summary = summarize(records)
     assert (summary["tasks"], summary["successes"], summary["successes_ended_by_tip"],
             summary["successes_by_tilted_release"],
             summary["successes_by_dropped_release"],
-            summary["successes_with_pivot"]) == (6, 5, 1, 2, 1, 1)
+            summary["successes_with_pivot"],
+            summary["successes_moved_before_pivot"]) == (8, 6, 1, 2, 1, 2, 1)
     assert summary["unchecked_transits"] == 3
 
 

@@ -104,6 +104,8 @@ def task_outcome(result: dict) -> dict:
                 dropped_release=last is not None and last["place"]["drop_m"] > 0,
                 # the plan began with a pivot on the table (regrasp.pivot_plan)
                 pivoted=bool((result.get("plan") or {}).get("pivot")),
+                # ... after a move within the part's type (regrasp.pivot_plan)
+                moved_before_pivot=bool((result.get("plan") or {}).get("before_pivot")),
                 # transits that found no checked way and went via HOME blind
                 unchecked_transits=sum(e["outcome"]["unchecked_transits"] for e in executed),
                 planned_steps=len(result["plan"]["steps"]) if result.get("plan") else None,
@@ -118,6 +120,8 @@ def summarize(records: list[dict]) -> dict:
             "successes_by_tilted_release": sum(bool(r.get("tilted_release")) for r in done),
             "successes_by_dropped_release": sum(bool(r.get("dropped_release")) for r in done),
             "successes_with_pivot": sum(bool(r.get("pivoted")) for r in done),
+            "successes_moved_before_pivot": sum(bool(r.get("moved_before_pivot"))
+                                                for r in done),
             "unchecked_transits": sum(r.get("unchecked_transits", 0) for r in counted),
             "success_rate": round(len(done) / len(counted), 4) if counted else None,
             "mean_steps": round(float(np.mean([r["steps"] for r in done])), 3) if done else None,
