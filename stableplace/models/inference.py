@@ -24,39 +24,17 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 
 import torch
-
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval, fuse_linear_bn_eval
 
 from stableplace.models.pointnet2 import SetAbstraction
-from stableplace.models.pointwise import PointwiseMLP, flatten
+from stableplace.models.pointwise import NORMS, PointwiseMLP, is_pointwise
 from stableplace.models.resnet import BasicBlock
 
-_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d)
 #: Batch items a prediction copy's set abstractions group and encode at a time
 #: (:attr:`stableplace.models.pointnet2.SetAbstraction.group_chunk`); measured in
 #: docs/experiments/2026-12-25-prediction-speed.md.
 GROUP_CHUNK = 8
-
-
-def is_pointwise(sequential: nn.Sequential) -> bool:
-    """True for a sequence of stride-1, unpadded 1×1 convolutions, batch norms and ReLUs
-    (what :func:`stableplace.models.pointnet2.shared_mlp_2d` and ``shared_mlp_1d`` build),
-    starting with a convolution and with each norm right after a convolution."""
-    modules = flatten(sequential)
-    if not modules or not isinstance(modules[0], (nn.Conv1d, nn.Conv2d)):
-        return False
-    for before, module in zip([None] + modules, modules):
-        if isinstance(module, (nn.Conv1d, nn.Conv2d)):
-            if (any(k != 1 for k in module.kernel_size) or any(s != 1 for s in module.stride)
-                    or any(p != 0 for p in module.padding) or module.groups != 1):
-                return False
-        elif isinstance(module, _NORMS):
-            if not isinstance(before, (nn.Conv1d, nn.Conv2d)):
-                return False
-        elif not isinstance(module, nn.ReLU):
-            return False
-    return True
 
 
 def for_inference(network: nn.Module) -> nn.Module:
@@ -82,7 +60,7 @@ def _fold(module: nn.Module) -> None:
     if isinstance(module, nn.Sequential):
         children = list(module.children())
         for index, (layer, norm) in enumerate(zip(children, children[1:])):
-            if isinstance(norm, _NORMS):
+            if isinstance(norm, NORMS):
                 module[index] = _fused(layer, norm)
                 module[index + 1] = nn.Identity()
     elif isinstance(module, BasicBlock):

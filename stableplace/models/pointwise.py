@@ -11,7 +11,28 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d)
+#: The batch norms a pointwise MLP folds into the convolution before each.
+NORMS = (nn.BatchNorm1d, nn.BatchNorm2d)
+
+
+def is_pointwise(sequential: nn.Sequential) -> bool:
+    """True for a sequence of stride-1, unpadded 1×1 convolutions, batch norms and ReLUs
+    (what :func:`stableplace.models.pointnet2.shared_mlp_2d` and ``shared_mlp_1d`` build),
+    starting with a convolution and with each norm right after a convolution."""
+    modules = flatten(sequential)
+    if not modules or not isinstance(modules[0], (nn.Conv1d, nn.Conv2d)):
+        return False
+    for before, module in zip([None] + modules, modules):
+        if isinstance(module, (nn.Conv1d, nn.Conv2d)):
+            if (any(k != 1 for k in module.kernel_size) or any(s != 1 for s in module.stride)
+                    or any(p != 0 for p in module.padding) or module.groups != 1):
+                return False
+        elif isinstance(module, NORMS):
+            if not isinstance(before, (nn.Conv1d, nn.Conv2d)):
+                return False
+        elif not isinstance(module, nn.ReLU):
+            return False
+    return True
 
 
 class PointwiseMLP(nn.Module):
@@ -43,7 +64,7 @@ class PointwiseMLP(nn.Module):
                 if pending is not None:
                     layers.append((*_weight_and_bias(pending), False))
                 pending = module
-            elif isinstance(module, _NORMS):
+            elif isinstance(module, NORMS):
                 pending = fuse_conv_bn_eval(pending, module)
             elif isinstance(module, nn.ReLU):
                 layers.append((*_weight_and_bias(pending), True))

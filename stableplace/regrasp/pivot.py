@@ -401,15 +401,17 @@ def choose_force(window: tuple[float, float], config: PivotConfig) -> float:
 
 
 def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: np.ndarray,
-                config: PivotConfig) -> Grasp:
+                config: PivotConfig, hand_turned: bool = False) -> Grasp:
     """The top-down grasp of a pivot about the world ``axis``: closing along the axis,
     approach straight down, its closing line ``end_offset`` from the end of the part
     opposite the pivot (the −t end), open to the points under the whole fingers (their
     depth plus ``finger_margin`` either side of that line) and centred on them; the TCP as
     low as the fingertips' clearance allows, but not below the squeezed slab's (the pads'
     strip's) middle. Returned in the object frame of the placement (``rotation``, origin
-    ``height`` above the table). Raises :class:`PivotError` where no point lies under the
-    pads or the grip and ``MIN_OPEN_MARGIN`` are wider than the hand opens."""
+    ``height`` above the table). ``hand_turned``: the hand turned by 180° about its
+    approach (closing along −axis: the same grasp for the fingers, another configuration
+    for the wrist). Raises :class:`PivotError` where no point lies under the pads or the
+    grip and ``MIN_OPEN_MARGIN`` are wider than the hand opens."""
     a, t = profile_frame(axis)
     rotation = np.asarray(rotation, dtype=float)
     world = np.asarray(points, dtype=float) @ rotation.T + [0.0, 0.0, height]
@@ -442,6 +444,8 @@ def pivot_grasp(points: np.ndarray, rotation: np.ndarray, height: float, axis: n
     contacts_world[:, 2] = middle
     contacts = (contacts_world - [0.0, 0.0, height]) @ rotation
     patch = float(contact_patches(pose[None], np.asarray(points, dtype=float))[0])
+    if hand_turned:
+        return Grasp(-1, pose @ np.diag([-1.0, -1.0, 1.0, 1.0]), width, contacts[::-1], patch)
     return Grasp(-1, pose, width, contacts, patch)
 
 
@@ -468,10 +472,7 @@ def plan_pivot(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height
     a, t = profile_frame(axis)
     if angle <= 0:
         raise PivotError("a pivot turns by a positive angle")
-    grasp = pivot_grasp(points, rotation, height, a, config)
-    if hand_turned:
-        grasp = Grasp(grasp.index, grasp.pose @ np.diag([-1.0, -1.0, 1.0, 1.0]), grasp.width,
-                      grasp.contacts[::-1], grasp.patch)
+    grasp = pivot_grasp(points, rotation, height, a, config, hand_turned)
     contacts = roll_contacts(points, com, rotation, a, angle)
     over = [c for c in contacts if c.balance is not None]
     if not over and contacts[-1].end < angle - 1e-9:
@@ -566,10 +567,7 @@ def plan_tip(points: np.ndarray, com: np.ndarray, rotation: np.ndarray, height: 
     length = float(np.ptp(points @ rotation.T @ t))
     config = replace(config, end_offset=min(config.end_offset,
                                             config.tip_end_fraction * length))
-    grasp = pivot_grasp(points, rotation, height, a, config)
-    if hand_turned:
-        grasp = Grasp(grasp.index, grasp.pose @ np.diag([-1.0, -1.0, 1.0, 1.0]), grasp.width,
-                      grasp.contacts[::-1], grasp.patch)
+    grasp = pivot_grasp(points, rotation, height, a, config, hand_turned)
     count = max(2, int(np.ceil(np.rad2deg(release) / config.step_deg)) + 1)
     angles = np.linspace(0.0, release, count)
     start = pose_matrix(rotation, [xy[0], xy[1], height])
