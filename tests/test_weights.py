@@ -3,7 +3,6 @@ modules from any folder, fail clearly when missing, and the discriminators they 
 a box lying on a face from one tilted onto an edge."""
 
 import json
-import os
 import shutil
 from dataclasses import asdict
 from pathlib import Path
@@ -163,6 +162,7 @@ def test_the_bundled_discriminators_tell_a_box_on_a_face_from_one_on_an_edge():
         if bar is not None:
             assert on_face.min() > 0.9 and on_edge.max() < bar, name
 
+
 def test_unusable_weight_folders_are_one_line_errors(tmp_path):
     """A corrupt, truncated or foreign model.pt and a broken config.json each raise one
     StableplaceError line naming the file."""
@@ -172,16 +172,22 @@ def test_unusable_weight_folders_are_one_line_errors(tmp_path):
     from stableplace.training.checkpoints import load_model
     from stableplace.weights import BUNDLED
     weights = (BUNDLED / "generator" / "model.pt").read_bytes()
-    cases = {"random": (lambda f: (f / "model.pt").write_bytes(os.urandom(3000)),
-                        "not a readable PyTorch file"),
-             "truncated": (lambda f: (f / "model.pt").write_bytes(weights[:len(weights) // 2]),
-                           "not a readable PyTorch file"),
-             "config": (lambda f: (f / "config.json").write_text("[1, 2"),
-                        "not a stableplace training config"),
-             "no train": (lambda f: (f / "config.json").write_text("{}"),
-                          "not a stableplace training config"),
-             "stage": (lambda f: shutil.copy(BUNDLED / "discriminator" / "model.pt",
-                                             f / "model.pt"), "does not match")}
+    rng = np.random.default_rng(0)
+    # Random bytes that start like a pickle reach the unpickler's opcode loop, which fails
+    # with arbitrary exceptions: several draws, and a pickle protocol header on some.
+    noise = {f"random {i}": (b"\x80\x02" if i % 2 else b"") + rng.bytes(3000)
+             for i in range(8)}
+    cases = {name: (lambda f, b=b: (f / "model.pt").write_bytes(b),
+                    "not a readable PyTorch file") for name, b in noise.items()}
+    cases |= {
+        "truncated": (lambda f: (f / "model.pt").write_bytes(weights[:len(weights) // 2]),
+                      "not a readable PyTorch file"),
+        "config": (lambda f: (f / "config.json").write_text("[1, 2"),
+                   "not a stableplace training config"),
+        "no train": (lambda f: (f / "config.json").write_text("{}"),
+                     "not a stableplace training config"),
+        "stage": (lambda f: shutil.copy(BUNDLED / "discriminator" / "model.pt",
+                                        f / "model.pt"), "does not match")}
     for name, (damage, message) in cases.items():
         folder = tmp_path / name
         shutil.copytree(BUNDLED / "generator", folder)

@@ -14,8 +14,6 @@ Every way a folder can be unusable (a missing, corrupt or truncated file, an inv
 from __future__ import annotations
 
 import json
-import pickle
-import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -111,10 +109,10 @@ def load_tensors(path: Path, device: str | torch.device = "cpu"):
     """
     try:
         return torch.load(path, map_location=device, weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError,
-            zipfile.BadZipFile, AttributeError, TypeError) as exc:
-        # torch's own messages (a page on weights_only for any unpickling problem) would
-        # mislead here: the usual causes are these three.
+    except Exception as exc:  # noqa: BLE001
+        # Random bytes reach the unpickler's opcode loop, which fails in any way (IndexError,
+        # KeyError, UnicodeDecodeError, struct.error ...); torch's own messages (a page on
+        # weights_only for any unpickling problem) would mislead: the usual causes are these.
         raise StableplaceError(f"{path}: not a readable PyTorch file (corrupt, truncated, or "
                                f"holding more than tensors and plain values; "
                                f"{type(exc).__name__})") from None
