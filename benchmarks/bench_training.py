@@ -20,12 +20,14 @@ def fake_batch(stage_name: str, batch: int, sizes: SampleSizes) -> dict:
     points = torch.randn(batch, sizes.points, 3, generator=generator)
     points /= points.norm(dim=-1).max(dim=1).values[:, None, None]
     if stage_name == "generator":
-        rotations = torch.linalg.qr(torch.randn(batch, sizes.targets, 3, 3))[0]
+        rotations = torch.linalg.qr(torch.randn(batch, sizes.targets, 3, 3,
+                                                generator=generator))[0]
         return {"points": points, "rotations": rotations * torch.det(rotations)[..., None, None]}
     if stage_name == "refiner":
         return {"points": points, "plane": torch.tensor([[0.0, 0.0, -0.6]]).repeat(batch, 1)}
     with_plane = sizes.points + sizes.plane_side ** 2
-    cloud = torch.cat([torch.rand(batch, with_plane, 3), torch.ones(batch, with_plane, 1)], -1)
+    cloud = torch.cat([torch.rand(batch, with_plane, 3, generator=generator),
+                       torch.ones(batch, with_plane, 1)], -1)
     return {"points": cloud, "label": torch.randint(0, 2, (batch,), generator=generator)}
 
 

@@ -69,11 +69,12 @@ def _random_batch_norms(network: nn.Module, seed: int) -> nn.Module:
 
 # -- prediction copies --------------------------------------------------------------------
 def test_a_prediction_copy_of_a_set_abstraction_is_the_set_abstraction():
-    torch.manual_seed(0)
+    torch.manual_seed(0)  # the layers' initial weights
     level = _random_batch_norms(SetAbstraction(64, 0.3, 16, 2, (16, 24, 32)), 1)
     copy = for_inference(level)
-    xyz = torch.rand(5, 300, 3) * 2 - 1
-    features = torch.rand(5, 300, 2)
+    generator = torch.Generator().manual_seed(0)
+    xyz = torch.rand(5, 300, 3, generator=generator) * 2 - 1
+    features = torch.rand(5, 300, 2, generator=generator)
     with torch.no_grad():
         centres, expected = level(xyz, features)
         copy_centres, got = copy(xyz, features)
@@ -89,7 +90,7 @@ def test_a_prediction_copy_of_a_plain_sequence_folds_into_its_convolutions():
         nn.Conv2d(4, 8, 3, padding=1, bias=False), nn.BatchNorm2d(8), nn.ReLU(),
         nn.Conv2d(8, 6, 1, stride=2), nn.BatchNorm2d(6)), 2)
     mlp = _random_batch_norms(shared_mlp_2d(4, (8, 6)), 3)
-    images = torch.randn(3, 4, 10, 10)
+    images = torch.randn(3, 4, 10, 10, generator=torch.Generator().manual_seed(1))
     with torch.no_grad():
         for network in (sequence, mlp):
             got = for_inference(network)(images)
