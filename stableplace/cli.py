@@ -567,8 +567,8 @@ def train_command(
         data: Path = typer.Option(..., help="Dataset folder (stableplace dataset build)."),
         out: Path = typer.Option(..., "-o", "--out", help="Output folder (resumes if it "
                                                           "holds a checkpoint)."),
-        variant: Literal["ours", "cd", "l2g", "yaw", "pn2"] = typer.Option(
-            "ours", help="generator: ours, cd, l2g, yaw; discriminator: ours, pn2."),
+        variant: Literal["ours", "cd", "l2g", "yaw", "matched", "pn2"] = typer.Option(
+            "ours", help="generator: ours, cd, l2g, yaw, matched; discriminator: ours, pn2."),
         preset: Literal["cpu", "paper"] = typer.Option(
             "cpu", help="cpu (2 cores, about an hour) or paper (GPU)."),
         epochs: int = typer.Option(20, help="Epochs."),

@@ -18,7 +18,8 @@ from stableplace.geometry.so3_torch import (GEODESIC_POLY_COEFFS, GEODESIC_POLY_
                                             yaw_invariant_cosine_distance, yaw_invariant_distance)
 from stableplace.models.losses import (chamfer_euclidean_loss, chamfer_geodesic_loss,
                                        chamfer_l2g_loss, chamfer_yaw_invariant_loss,
-                                       refine_loss, refined_plane_vector)
+                                       matched_geodesic_loss, refine_loss,
+                                       refined_plane_vector)
 
 DOUBLE = torch.float64
 
@@ -413,3 +414,23 @@ def test_align_plane_to_table_in_float32_batched():
                                                 vector.float().reshape(3, 4, 3))
     assert rotation.shape == (3, 4, 3, 3)
     assert torch.allclose(aligned[..., 2], torch.zeros(3, 4, 3), atol=1e-6)
+
+
+def test_matched_loss_is_the_best_permutation_and_counts_proportions():
+    """The assignment agrees with a brute force over permutations (naive twin), a permuted
+    copy of the targets costs 0, and where the Chamfer of Eq. (3) is blind to proportions
+    (three outputs on type A, one on B, against two targets each) the matched loss is not."""
+    import itertools
+    gt = random_rotation_tensor(8, seed=20).reshape(2, 4, 3, 3)
+    generated = random_rotation_tensor(8, seed=21).reshape(2, 4, 3, 3)
+    got = matched_geodesic_loss(generated, gt, reduction="none")
+    distances = geodesic_polynomial(torch.einsum("bkij,bmij->bkm", generated, gt))
+    for b in range(2):
+        best = min(sum(distances[b, k, m] for k, m in enumerate(order)) / 4
+                   for order in itertools.permutations(range(4)))
+        assert got[b].item() == pytest.approx(best.item(), abs=1e-12)
+    assert matched_geodesic_loss(gt[:, [2, 0, 3, 1]], gt).item() == pytest.approx(0.0, abs=1e-10)
+    two_types = gt[:, [0, 0, 1, 1]]
+    piled = gt[:, [0, 0, 0, 1]]
+    assert chamfer_geodesic_loss(piled, two_types).item() == pytest.approx(0.0, abs=1e-10)
+    assert matched_geodesic_loss(piled, two_types).item() > 0.1

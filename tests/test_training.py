@@ -196,7 +196,7 @@ def test_init_from_starts_at_another_runs_weights(tiny_dataset, tmp_path):
                     tmp_path / "tuned")
     for a, b in zip(tuned.model.state_dict().values(), trained.state_dict().values()):
         assert torch.equal(a, b)
-    with pytest.raises(StableplaceError, match="not a generator"):
+    with pytest.raises(StableplaceError, match="not the network of a generator"):
         Trainer(TrainConfig(stage="generator", epochs=1, steps_per_epoch=1, batch_size=2,
                             sizes=SIZES, init_from=str(tmp_path / "first")),
                 tiny_dataset, tmp_path / "wrong")

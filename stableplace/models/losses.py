@@ -94,6 +94,33 @@ def chamfer_geodesic_loss(rotations_gen: torch.Tensor, rotations_gt: torch.Tenso
     return chamfer_from_distances(distances, gt_mask, reduction)
 
 
+def matched_geodesic_loss(rotations_gen: torch.Tensor, rotations_gt: torch.Tensor,
+                          reduction: str = "mean") -> torch.Tensor:
+    """Eq. (3)'s d̃ averaged over a one-to-one assignment of generated to ground truth.
+
+    The Chamfer of Eq. (3) is blind to how many outputs sit near each target: a few
+    outputs on a rare type satisfy its ground-truth term as well as many do, so G may put
+    most of its outputs on the easy observed type. Matching each generated rotation to its
+    own ground-truth rotation (the assignment of least total d̃, found without gradient;
+    the Earth Mover's distance between the two sets) asks G for the targets' proportions,
+    which :func:`stableplace.dataset.samples.generator_sample` balances across types.
+
+    Args:
+        rotations_gen: (B, K, 3, 3); rotations_gt: (B, M, 3, 3), no padding.
+
+    Returns:
+        per cloud the mean d̃ over the min(K, M) matched pairs, reduced over B.
+    """
+    from scipy.optimize import linear_sum_assignment
+    distances = geodesic_polynomial(pairwise_relative_trace(rotations_gen, rotations_gt))
+    cost = distances.detach().cpu().numpy()
+    per_cloud = []
+    for b in range(len(cost)):
+        rows, cols = linear_sum_assignment(cost[b])
+        per_cloud.append(distances[b, torch.as_tensor(rows), torch.as_tensor(cols)].mean())
+    return _reduce(torch.stack(per_cloud), reduction)
+
+
 # ----------------------------------------------------------------------------------------------
 # Baselines of the paper's tables
 # ----------------------------------------------------------------------------------------------

@@ -91,14 +91,19 @@ class Trainer:
         self.offsets = distributed.shard(config.batch_size) if distributed else None
 
     def _initialise(self, folder: Path) -> None:
-        """Start from another run's weights (fine-tuning); its architecture must match."""
+        """Start from another run's weights (fine-tuning); its network must be this one's.
+
+        G's variants share one network and differ in their loss
+        (:func:`stableplace.training.checkpoints.build_model`), so a generator may start
+        from another variant's weights; other stages need the same variant."""
         other, other_config = load_model(folder, str(self.device))
-        if (other_config.stage, other_config.variant, other_config.preset) != (
-                self.config.stage, self.config.variant, self.config.preset):
-            raise StableplaceError(f"{folder} holds a {other_config.stage}/"
-                                   f"{other_config.variant} ({other_config.preset}), not a "
-                                   f"{self.config.stage}/{self.config.variant} "
-                                   f"({self.config.preset})")
+        mine = (self.config.stage, self.config.variant, self.config.preset)
+        theirs = (other_config.stage, other_config.variant, other_config.preset)
+        same_network = theirs == mine or (
+            mine[0] == theirs[0] == "generator" and mine[2] == theirs[2])
+        if not same_network:
+            raise StableplaceError(f"{folder} holds a {theirs[0]}/{theirs[1]} ({theirs[2]}), "
+                                   f"not the network of a {mine[0]}/{mine[1]} ({mine[2]})")
         self.model.load_state_dict(other.state_dict())
 
     # -- files ------------------------------------------------------------------------------

@@ -24,10 +24,11 @@ __all__ = ["PRESETS", "STAGES", "SampleSizes", "make_stage"]
 
 class GeneratorStage:
     """G, paper Sec. III-A; variants: ``ours`` (Eq. 3 with the polynomial of Eq. 2),
-    ``cd`` (G_CD), ``l2g`` (G_L2G), ``yaw`` (yaw-invariant Chamfer)."""
+    ``cd`` (G_CD), ``l2g`` (G_L2G), ``yaw`` (yaw-invariant Chamfer), ``matched`` (Eq. 3
+    plus the matched d̃ of :func:`~stableplace.models.losses.matched_geodesic_loss`)."""
 
     name = "generator"
-    variants = ("ours", "cd", "l2g", "yaw")
+    variants = ("ours", "cd", "l2g", "yaw", "matched")
 
     def __init__(self, variant: str, sizes: SampleSizes):
         self.variant, self.sizes = variant, sizes
@@ -45,6 +46,9 @@ class GeneratorStage:
         generated = model(points, noise)
         if self.variant == "ours":
             loss = losses.chamfer_geodesic_loss(generated, targets)
+        elif self.variant == "matched":
+            loss = (losses.chamfer_geodesic_loss(generated, targets)
+                    + losses.matched_geodesic_loss(generated, targets))
         elif self.variant == "cd":
             loss = losses.chamfer_euclidean_loss(generated, targets)
         elif self.variant == "l2g":
