@@ -200,3 +200,21 @@ def test_init_from_starts_at_another_runs_weights(tiny_dataset, tmp_path):
         Trainer(TrainConfig(stage="generator", epochs=1, steps_per_epoch=1, batch_size=2,
                             sizes=SIZES, init_from=str(tmp_path / "first")),
                 tiny_dataset, tmp_path / "wrong")
+
+
+def test_a_generator_fine_tunes_from_another_variants_weights(tiny_dataset, tmp_path):
+    """G's variants share a network: `matched` starts from an `ours` run's weights; D's
+    variants do not: `pn2` from an `ours` run is refused."""
+    from stableplace.training.checkpoints import TrainConfig
+    from stableplace.training.loop import Trainer
+    small = dict(epochs=1, steps_per_epoch=1, batch_size=2, validation_batches=1, sizes=SIZES)
+    Trainer(TrainConfig(stage="generator", **small), tiny_dataset, tmp_path / "g").run()
+    trained, _ = load_model(tmp_path / "g")
+    tuned = Trainer(TrainConfig(stage="generator", variant="matched", init_from=str(tmp_path / "g"),
+                                **small), tiny_dataset, tmp_path / "g_matched")
+    for a, b in zip(tuned.model.state_dict().values(), trained.state_dict().values()):
+        assert torch.equal(a, b)
+    Trainer(TrainConfig(stage="discriminator", **small), tiny_dataset, tmp_path / "d").run()
+    with pytest.raises(StableplaceError, match="not the network of a discriminator/pn2"):
+        Trainer(TrainConfig(stage="discriminator", variant="pn2", init_from=str(tmp_path / "d"),
+                            **small), tiny_dataset, tmp_path / "d_pn2")
