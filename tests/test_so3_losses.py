@@ -212,7 +212,6 @@ def test_geodesic_chamfer_is_zero_on_equal_sets_and_positive_otherwise():
 
 
 def test_geodesic_chamfer_recovers_a_ground_truth_set_by_gradient_descent():
-    torch.manual_seed(0)
     gt = random_rotation_tensor(3, seed=7).float()[None]
     sixd = torch.nn.Parameter(torch.randn(1, 6, 6, generator=torch.Generator().manual_seed(0)))
     optimiser = torch.optim.Adam([sixd], lr=0.05)
