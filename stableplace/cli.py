@@ -564,7 +564,8 @@ def evaluate_command(
 def train_command(
         stage: Literal["generator", "refiner", "discriminator"] = typer.Argument(
             ..., help="The stage to train."),
-        data: Path = typer.Option(..., help="Dataset folder (stableplace dataset build)."),
+        data: list[str] = typer.Option(..., help="Dataset folder (stableplace dataset "
+                                       "build), or comma-separated folders to pool."),
         out: Path = typer.Option(..., "-o", "--out", help="Output folder (resumes if it "
                                                           "holds a checkpoint)."),
         variant: Literal["ours", "cd", "l2g", "yaw", "matched", "pn2"] = typer.Option(
@@ -614,7 +615,7 @@ def train_command(
     if distributed:
         from stableplace.training.distributed import Distributed
         group = Distributed.from_environment(device)
-    trainer = Trainer(config, data, out, group)
+    trainer = Trainer(config, [Path(d) for d in split_list(data)], out, group)
     bar = tqdm(total=epochs * steps_per_epoch, initial=0, disable=quiet or not trainer.is_main,
                unit="step", desc=f"{stage}/{variant}")
 

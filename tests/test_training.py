@@ -218,3 +218,37 @@ def test_a_generator_fine_tunes_from_another_variants_weights(tiny_dataset, tmp_
     with pytest.raises(StableplaceError, match="not the network of a discriminator/pn2"):
         Trainer(TrainConfig(stage="discriminator", variant="pn2", init_from=str(tmp_path / "d"),
                             **small), tiny_dataset, tmp_path / "d_pn2")
+
+
+def test_a_run_pools_several_dataset_folders(tiny_dataset, solids, tmp_path):
+    """Two folders: every object of both is drawn, the fingerprint is neither folder's, a
+    resumed run accepts it, and an object in both folders is refused."""
+    from stableplace.dataset.build import Recipe, build_dataset, object_specs
+    from stableplace.training.checkpoints import TrainConfig
+    from stableplace.training.data import data_fingerprint, load_records
+    from stableplace.training.loop import Trainer
+    other = tmp_path / "other"
+    build_dataset(other, object_specs([solids["cylinder"]]),
+                  Recipe(drops=40, placements=8, observations=1, seed=0), show_progress=False)
+    training, validation = load_records([tiny_dataset, other])
+    names = {r.obj.name for r in training + validation}
+    assert names == {r.obj.name for r in sum(load_records(tiny_dataset), [])} | {
+        r.obj.name for r in sum(load_records(other), [])}
+    pooled = data_fingerprint([tiny_dataset, other])
+    assert pooled not in (data_fingerprint(tiny_dataset), data_fingerprint(other))
+    assert data_fingerprint([tiny_dataset]) == data_fingerprint(tiny_dataset)
+    config = TrainConfig(stage="refiner", epochs=1, steps_per_epoch=2, batch_size=2,
+                         validation_batches=1, checkpoint_every=1, sizes=SIZES)
+    out = tmp_path / "pooled"
+    Trainer(config, [tiny_dataset, other], out).run()
+    written = json.loads((out / "config.json").read_text())
+    assert written["data"] == [str(tiny_dataset), str(other)]
+    assert written["data_fingerprint"] == pooled
+    assert set(written["training_objects"] + written["validation_objects"]) == names
+    again = Trainer(config, [tiny_dataset, other], out)
+    again.run()
+    assert again.step == 2  # resumed from the finished run's checkpoint
+    with pytest.raises(StableplaceError, match="other data"):
+        Trainer(config, tiny_dataset, out).run()
+    with pytest.raises(StableplaceError, match="is in both"):
+        load_records([tiny_dataset, tiny_dataset])

@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -29,7 +30,8 @@ from stableplace.io import write_text_atomic
 from stableplace.training.checkpoints import (CHECKPOINT, CONFIG, WEIGHTS, TrainConfig,
                                               load_model, load_tensors, load_weights,
                                               save_atomic)
-from stableplace.training.data import StageSamples, data_fingerprint, load_records
+from stableplace.training.data import (StageSamples, data_fingerprint, dataset_folders,
+                                        load_records)
 from stableplace.training.stages import make_stage
 
 __all__ = ["Trainer", "plot_losses"]
@@ -63,10 +65,12 @@ def _check_device(name: str) -> torch.device:
 class Trainer:
     """Trains one stage into an output folder; see the module docstring for its files."""
 
-    def __init__(self, config: TrainConfig, data: Path, out: Path, distributed=None):
-        """``distributed``: a :class:`stableplace.training.distributed.Distributed` when this
+    def __init__(self, config: TrainConfig, data: Path | Sequence[Path], out: Path,
+                 distributed=None):
+        """``data``: one dataset folder or several (pooled, :func:`load_records`).
+        ``distributed``: a :class:`stableplace.training.distributed.Distributed` when this
         process is one rank of a data-parallel run; rank 0 alone writes files."""
-        self.config, self.data, self.out = config, Path(data), Path(out)
+        self.config, self.data, self.out = config, dataset_folders(data), Path(out)
         self.distributed = distributed
         self.is_main = distributed is None or distributed.is_main
         self.stage = make_stage(config.stage, config.variant, config.sizes)
@@ -109,7 +113,8 @@ class Trainer:
     # -- files ------------------------------------------------------------------------------
     def _write_config(self) -> None:
         model_config = getattr(self.model, "config", None)
-        info = {"train": self.config.to_dict(), "data": str(self.data),
+        data = [str(folder) for folder in self.data]
+        info = {"train": self.config.to_dict(), "data": data[0] if len(data) == 1 else data,
                 "data_fingerprint": self.fingerprint,
                 "model": asdict(model_config) if model_config is not None else None,
                 "training_objects": [r.obj.name for r in self.train_samples.records],
