@@ -699,6 +699,22 @@ def test_a_part_rests_on_the_table_only_when_no_finger_holds_it():
         assert not executor.part_rests_on_table()
 
 
+def test_a_part_let_go_in_the_air_is_found_lying_on_the_table_and_the_hand_above_it():
+    """``Executor._let_go_and_rise`` (after a slip in the lift or the transit) on real
+    physics: a box gripped and lifted 5 cm falls when the hand opens, comes to rest on the
+    table by itself, and the hand has risen ``clear_rise`` clear of it."""
+    with box_under_the_open_hand() as (scene, body, executor, q, q_up):
+        executor._fingers(0.0, executor.config.grip_force)
+        executor.wait(0.5)
+        executor.move(q_up)
+        assert scene.world.pose(body)[1][2] > 0.05 and not executor.part_rests_on_table()
+        hand_before = scene.tcp_pose()[1][2]
+        assert executor._let_go_and_rise(0.04)
+        assert scene.world.pose(body)[1][2] < 0.03           # on the table again
+        assert scene.tcp_pose()[1][2] > hand_before + 0.5 * executor.config.clear_rise
+        assert not executor._held()
+
+
 def test_a_release_above_the_table_descends_to_its_pose_and_a_placement_below_it():
     """``Executor._descent_ends``: a placement's descent searches for contact down to
     ``descent_limit`` below the planned pose; a tilted release planned above the table

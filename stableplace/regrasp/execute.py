@@ -126,9 +126,9 @@ class StepOutcome:
     #: node's, height of the object origin) after each phase: where a placement went wrong
     trace: list = field(default_factory=list)
     tipped: bool = False              # placed, but it came to rest in another type
-    #: failed before the part left the table (knocked on the way to the grasp, or the
-    #: grasp missed): it lies somewhere on the table, and a plan from there, with another
-    #: grasp, may still reach the goal
+    #: failed with the part on the table (knocked on the way to the grasp, the grasp
+    #: missed, or the part fell from the hand and lies there by itself): a plan from
+    #: where it lies, with another grasp, may still reach the goal
     retry: bool = False
     #: transits of the step that found no clear way and went through HOME unchecked
     unchecked_transits: int = 0
@@ -389,18 +389,26 @@ class Executor:
                 return outcome(False, "the part slipped out of the closing fingers",
                                retry=True)
             return outcome(False, "grasp missed: the fingers closed on nothing", retry=True)
+        def fell(reason: str) -> StepOutcome:
+            # Where the part lies on the table by itself once the hand has let go, the
+            # task plans again from there (``retry``); a slip used to end the run with
+            # the part on the table (a square nut, a tapping screw).
+            if self._let_go_and_rise(grasp.opening):
+                return outcome(False, f"{reason}; it fell back onto the table", retry=True)
+            return outcome(False, reason)
+
         held = self.object_in_hand()
         height_before = self.object_pose()[1][2]
         self.move(pick.q_lift)
         note("lifted")
         if self.object_pose()[1][2] - height_before < 0.05 \
                 or self._slipped(held):
-            return outcome(False, "object slipped during the lift")
+            return fell("object slipped during the lift")
         held = self.object_in_hand()
         self._transit(pick.q_lift, place.q_lift, carry=True)
         note("carried")
         if self._slipped(held):
-            return outcome(False, "object slipped during transit")
+            return fell("object slipped during transit")
 
         # Place.
         reason = self._place(step, note)
@@ -626,6 +634,18 @@ class Executor:
         if self._cartesian(tcp_rotation, tcp + config.rise_height * np.array([0.0, 0.0, 1.0]),
                            self.scene.arm(), 4 * config.cartesian_speed) is None:
             self.move(step.place_solution.q_lift)
+
+    def _let_go_and_rise(self, opening: float) -> bool:
+        """Open the fingers to ``opening``, rise ``clear_rise`` straight up and let the part
+        come to rest: whether it then lies on the table by itself (after a slip from the
+        hand, say: not when it is still wedged between the fingers)."""
+        self._fingers(opening, self.config.grip_force)
+        self.wait(self.config.open_time)
+        rotation, position = self.scene.tcp_pose()
+        self._cartesian(rotation, position + [0.0, 0.0, self.config.clear_rise],
+                        self.scene.arm(), 5 * self.config.cartesian_speed)
+        settle(self.scene.world, self.body, RestConfig(max_time=4.0))
+        return self.part_rests_on_table()
 
     def part_rests_on_table(self) -> bool:
         """The part touches the table and no finger: it lies there by itself."""

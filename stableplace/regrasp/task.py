@@ -503,14 +503,14 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             outcome = executor.pick_and_place(step)
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
             if outcome.retry:
-                # Knocked before the grasp, or the grasp missed: still on the table, so
-                # wait until it rests and plan again from where the tracker sees it, with
+                # Knocked before the grasp, the grasp missed, or the part fell from the
+                # hand: on the table, so wait until it rests and plan again from where the tracker sees it, with
                 # another grasp (the same one is the same motion relative to the part:
                 # a T-nut was knocked by one grasp twice so). The loop's step budget
                 # bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
                 reason_text = outcome.reason
-                if "closing fingers" in reason_text or "closed on nothing" in reason_text:
+                if "slipped" in reason_text or "closed on nothing" in reason_text:
                     # The contacts failed, not the way there: none of their grasps again.
                     planner.avoid_contacts(step.grasp.index)
                 else:
@@ -554,10 +554,14 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 if resting else "the object did not end resting on the table"
         if not success and tipped:
             reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
-        knocked = sum(bool(e["outcome"]["retry"]) for e in executed)
+        retried = [e["outcome"]["reason"] for e in executed if e["outcome"]["retry"]]
+        knocked = sum("knocked" in r for r in retried)
         if not success and knocked:
             reason += f" (the arm knocked the part {knocked} time{'s' if knocked > 1 else ''}" \
                       " before a grasp)"
+        fell = sum("fell back" in r for r in retried)
+        if not success and fell:
+            reason += f" (the part fell from the hand {fell} time{'s' if fell > 1 else ''})"
         result.update(executed=executed, steps=len(executed), success=bool(success),
                       tipped_placements=tipped, knocked=knocked,
                       reason="" if success else reason,
