@@ -389,10 +389,11 @@ class Executor:
                 return outcome(False, "the part slipped out of the closing fingers",
                                retry=True)
             return outcome(False, "grasp missed: the fingers closed on nothing", retry=True)
+
         def fell(reason: str) -> StepOutcome:
             # Where the part lies on the table by itself once the hand has let go, the
-            # task plans again from there (``retry``); a slip used to end the run with
-            # the part on the table (a square nut, a tapping screw).
+            # task can plan again from there (``retry``): a square nut that slipped in
+            # the lift was flipped so.
             if self._let_go_and_rise(grasp.opening):
                 return outcome(False, f"{reason}; it fell back onto the table", retry=True)
             return outcome(False, reason)
