@@ -101,6 +101,13 @@ def test_tables_have_the_papers_layout():
     assert markdown.splitlines()[0].startswith("| method | bush | t nut |")
     assert "0.775" in markdown and "0.388" in markdown
     assert r"\begin{tabular}" in table_latex(summary, "diversity", "Diversity")
+    # One block (G's), not ours again in the blocks of R, D and the hulls that have no
+    # method of theirs here.
+    assert [line.split(" | ")[0] for line in markdown.splitlines()[2:]] == [
+        "| G_random + R + D", "| **ours: G + R + D**"]
+    assert table_latex(summary, "accuracy", "Accuracy").count(r"G_{ours}+R_{ours}+D_{ours}") == 1
+    alone = table_markdown(summarise(results, ["ours"]), "accuracy")
+    assert len(alone.splitlines()) == 3
 
 
 def test_evaluate_cli_writes_metrics_tables_and_figures(tiny_dataset, weights_folder, tmp_path):

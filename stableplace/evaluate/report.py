@@ -65,14 +65,21 @@ def _cell(value: float | None) -> str:
     return "–" if value is None else f"{value:.3f}"
 
 
+def _sections(summary: dict) -> list[list[str]]:
+    """The paper's blocks of rows (each ending with ours) that have a method to compare
+    with ours, each with the methods evaluated; ours alone when nothing else was."""
+    methods = summary["methods"]
+    blocks = [[m for m in section if m in methods] for section in SECTIONS]
+    compared = [rows for rows in blocks if any(m != "ours" for m in rows)]
+    return compared or [rows for rows in blocks if rows][:1]
+
+
 def table_markdown(summary: dict, metric: str) -> str:
     categories = summary["categories"]
     lines = ["| method | " + " | ".join(c.replace("_", " ") for c in categories) +
              " | **Average** |", "|" + " --- |" * (len(categories) + 2)]
-    for section in SECTIONS:
-        for method in section:
-            if method not in summary["methods"]:
-                continue
+    for rows in _sections(summary):
+        for method in rows:
             m = summary["methods"][method]
             cells = [_cell(m["per_category"][c][metric]) for c in categories]
             lines.append(f"| {LABELS[method][0]} | " + " | ".join(cells) +
@@ -86,14 +93,12 @@ def table_latex(summary: dict, metric: str, caption: str) -> str:
     lines = [r"\begin{table*}[hb]", rf"\caption{{{caption}}}", r"\centering",
              r"\resizebox{\linewidth}{!}{", r"\begin{tabular}{l" + "c" * (len(categories) + 1) + "}",
              r"\toprule", rf"Approaches & {head} & \textbf{{Average}}\\", r"\midrule"]
-    for section in SECTIONS:
-        rows = [m for m in section if m in summary["methods"]]
+    for rows in _sections(summary):
         for method in rows:
             m = summary["methods"][method]
             cells = " & ".join(_cell(m["per_category"][c][metric]) for c in categories)
             lines.append(f"{LABELS[method][1]} & {cells} & {_cell(m[metric])}" + r"\\")
-        if rows:
-            lines.append(r"\midrule")
+        lines.append(r"\midrule")
     lines[-1] = r"\bottomrule"
     lines += [r"\end{tabular}}", r"\end{table*}"]
     return "\n".join(lines).replace("–", "--")
