@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from stableplace.errors import StableplaceError
 from stableplace.evaluate import hull, metrics
@@ -49,6 +50,25 @@ def test_selection_takes_the_best_of_each_type_in_turn():
     chosen = select_by_type(kept, 4)
     assert [(p.score, p.type) for p in chosen] == [(0.99, 0), (0.97, 1), (0.94, 2), (0.98, 0)]
     assert len(select_by_type(kept, 10)) == 5
+
+
+def test_selection_puts_types_apart_from_those_chosen_first_within_each_round():
+    """Three types whose best placements lie 0°, 8° and 60° from the vertical (the second
+    one rest split in two, within the 15° the evaluation matches types by): two places go
+    to the first and the third; the split type comes next, before any second best."""
+    def tilted(score, type_id, degrees):
+        rotation = Rotation.from_euler("x", degrees, degrees=True).as_matrix()
+        return Placement(rotation, np.zeros(3), score, type_id, rotation)
+
+    kept = [tilted(0.99, 0, 0.0), tilted(0.98, 0, 1.0), tilted(0.97, 1, 8.0),
+            tilted(0.96, 2, 60.0)]
+    assert [p.type for p in select_by_type(kept, 2)] == [0, 2]
+    assert [p.type for p in select_by_type(kept, 4)] == [0, 2, 1, 0]
+    assert [p.type for p in select_by_type(kept, 4, distinct_deg=5.0)] == [0, 1, 2, 0]
+    for count in range(1, 6):
+        chosen = select_by_type(kept, count)
+        assert len(chosen) == min(count, len(kept))
+        assert len({id(p) for p in chosen}) == len(chosen)
 
 
 def test_random_generator_draws_proper_rotations():

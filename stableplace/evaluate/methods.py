@@ -9,9 +9,10 @@ G+R with a random choice instead of D. Analytic (not in the paper, :mod:`.hull`)
 Selection, the same for every method: at most ``select`` placements per object (default
 10). Learned methods choose among the placements scored above 0.92, grouped into types
 like :class:`stableplace.predict.Pipeline` does, taking the best of each type in turn (best
-types first) so that a selection shows the variety a regrasp needs; ``d_random`` draws at
-random among all refined placements; the hull methods take their faces by decreasing
-quasi-static probability.
+types first, those 15° or more from every placement chosen before the others) so that a
+selection shows the variety a regrasp needs (:func:`select_by_type`); ``d_random`` draws at
+random among all refined placements; the hull methods take their faces, each its own
+type, by decreasing quasi-static probability in the same way.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from stableplace.errors import StableplaceError
 from stableplace.evaluate import hull
+from stableplace.evaluate.metrics import TYPE_MATCH_DEG
 from stableplace.geometry.pointcloud import PointCloud
 from stableplace.geometry.pose import Pose
 from stableplace.predict import Pipeline, Placement, PredictConfig, gravity_directions
@@ -57,15 +59,34 @@ class MethodOutput:
     extra: dict = field(default_factory=dict)
 
 
-def select_by_type(kept: list[Placement], count: int) -> list[Placement]:
-    """Best of each type in turn (types by their best score) until ``count`` are chosen."""
+def select_by_type(kept: list[Placement], count: int,
+                   distinct_deg: float = TYPE_MATCH_DEG) -> list[Placement]:
+    """Best of each type in turn (types by their best score) until ``count`` are chosen.
+
+    Within a round, the types whose candidate lies at least ``distinct_deg`` (gravity
+    directions) from every placement chosen so far go first: two predicted types that
+    are one rest of the part split in two by the clustering (a clump of blocks' faces a
+    few degrees apart) would otherwise take two places of a short selection.
+    """
     queues: dict[int, list[Placement]] = {}
     for placement in sorted(kept, key=lambda p: -p.score):
         queues.setdefault(placement.type, []).append(placement)
+    limit = np.cos(np.deg2rad(distinct_deg))
     chosen: list[Placement] = []
+
+    def distinct(placement: Placement) -> bool:
+        return all(float(placement.down @ c.down) < limit for c in chosen)
+
     while len(chosen) < count and any(queues.values()):
-        for queue in queues.values():
-            if queue and len(chosen) < count:
+        heads = [queue for queue in queues.values() if queue]
+        later = []
+        for queue in heads:
+            if len(chosen) < count and distinct(queue[0]):
+                chosen.append(queue.pop(0))
+            else:
+                later.append(queue)
+        for queue in later:
+            if len(chosen) < count:
                 chosen.append(queue.pop(0))
     return chosen
 
@@ -128,12 +149,12 @@ class MethodRunner:
         if "hull_cloud" in chosen:
             shape, com = hull.cloud_hull_and_com(cloud.points)
             placements = hull.hull_placements(shape, com, cloud.points.mean(axis=0))
-            outputs["hull_cloud"] = MethodOutput(placements[:self.select])
+            outputs["hull_cloud"] = MethodOutput(select_by_type(placements, self.select))
         if "hull_mesh" in chosen:
             to_object = pose_in.inverse()
             placements = hull.hull_placements(obj.mesh, obj.com, cloud.points.mean(axis=0),
                                               (to_object.rotation, to_object.translation))
-            outputs["hull_mesh"] = MethodOutput(placements[:self.select])
+            outputs["hull_mesh"] = MethodOutput(select_by_type(placements, self.select))
         return outputs
 
     def _learned(self, method: str, cloud: PointCloud, pose_in: Pose,
