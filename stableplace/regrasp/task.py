@@ -504,10 +504,10 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
             executed.append({**step.to_dict(), "outcome": outcome.to_dict()})
             if outcome.retry:
                 # Knocked before the grasp, the grasp missed, or the part fell from the
-                # hand: on the table, so wait until it rests and plan again from where the tracker sees it, with
-                # another grasp (the same one is the same motion relative to the part:
-                # a T-nut was knocked by one grasp twice so). The loop's step budget
-                # bounds the retries.
+                # hand: on the table, so wait until it rests and plan again from where
+                # the tracker sees it, with another grasp (the same one is the same
+                # motion relative to the part: a T-nut was knocked by one grasp twice
+                # so). The loop's step budget bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
                 reason_text = outcome.reason
                 if "slipped" in reason_text or "closed on nothing" in reason_text:
