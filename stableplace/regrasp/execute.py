@@ -115,6 +115,14 @@ class ExecutionConfig:
     snap_deg: float = SNAP_DEG        # place targets turned onto a hull face this near
 
 
+#: Kinds of a step that failed with the part on the table (``StepOutcome.failure``): the arm
+#: knocked it before the grasp, the part slipped out of the closing fingers, the fingers
+#: closed on nothing, or the part fell from the hand in the lift or the transit.
+KNOCKED, SLIPPED, MISSED, FELL = "knocked", "slipped", "missed", "fell"
+#: The retries after which the grasp's contacts, not just its approach, are not tried again.
+CONTACT_FAILURES = (SLIPPED, MISSED, FELL)
+
+
 @dataclass
 class StepOutcome:
     ok: bool
@@ -130,12 +138,15 @@ class StepOutcome:
     #: missed, or the part fell from the hand and lies there by itself): a plan from
     #: where it lies, with another grasp, may still reach the goal
     retry: bool = False
+    #: why a retry (one of ``KNOCKED``, ``SLIPPED``, ``MISSED``, ``FELL``); "" otherwise
+    failure: str = ""
     #: transits of the step that found no clear way and went through HOME unchecked
     unchecked_transits: int = 0
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "tipped": self.tipped,
-                "retry": self.retry, "unchecked_transits": self.unchecked_transits,
+                "retry": self.retry, "failure": self.failure,
+                "unchecked_transits": self.unchecked_transits,
                 "object_rotation": np.round(self.rotation, 8).tolist(),
                 "object_position": np.round(self.position, 8).tolist(),
                 "sim_time": round(self.sim_time, 3),
@@ -360,11 +371,13 @@ class Executor:
                           float(self.object_pose()[1][2])))
 
         def outcome(ok: bool, reason: str = "", tipped: bool = False,
-                    retry: bool = False) -> StepOutcome:
+                    failure: str = "") -> StepOutcome:
+            # A failure kind makes the step a retry: the part is on the table.
             rotation, position = self.object_pose()
             return StepOutcome(ok, reason, rotation, position,
-                               self.scene.world.sim_time - start_time, trace, tipped, retry,
-                               self.unchecked_transits - unchecked_before)
+                               self.scene.world.sim_time - start_time, trace, tipped,
+                               bool(failure), self.unchecked_transits - unchecked_before,
+                               failure)
 
         # Pick.
         resting = self.object_pose()
@@ -374,7 +387,7 @@ class Executor:
         self.move(pick.q_approach)
         if self._moved_since(*resting):
             return outcome(False, "the arm knocked the part on its way to the grasp",
-                           retry=True)
+                           failure=KNOCKED)
         self.move(pick.q_grasp, duration=max(0.5, 0.08 / (2 * config.cartesian_speed)))
         self._close()
         note("grasped")
@@ -387,15 +400,17 @@ class Executor:
             # Still on the table either way: the task plans again from where it lies.
             if self._moved_since(*resting):
                 return outcome(False, "the part slipped out of the closing fingers",
-                               retry=True)
-            return outcome(False, "grasp missed: the fingers closed on nothing", retry=True)
+                               failure=SLIPPED)
+            return outcome(False, "grasp missed: the fingers closed on nothing",
+                           failure=MISSED)
 
         def fell(reason: str) -> StepOutcome:
             # Where the part lies on the table by itself once the hand has let go, the
             # task can plan again from there (``retry``): a square nut that slipped in
             # the lift was flipped so.
             if self._let_go_and_rise(grasp.opening):
-                return outcome(False, f"{reason}; it fell back onto the table", retry=True)
+                return outcome(False, f"{reason}; it fell back onto the table",
+                               failure=FELL)
             return outcome(False, reason)
 
         held = self.object_in_hand()

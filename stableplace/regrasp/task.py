@@ -16,7 +16,8 @@ import numpy as np
 from stableplace.errors import StableplaceError
 from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance, gravity_direction
-from stableplace.regrasp.execute import ExecutionConfig, Executor
+from stableplace.regrasp.execute import (CONTACT_FAILURES, FELL, KNOCKED, ExecutionConfig,
+                                        Executor)
 from stableplace.regrasp.graph import PlanningError
 from stableplace.regrasp.placements import (
     SNAP_DEG,
@@ -509,8 +510,7 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 # motion relative to the part: a T-nut was knocked by one grasp twice
                 # so). The loop's step budget bounds the retries.
                 settle(scene.world, body, RestConfig(max_time=4.0))
-                reason_text = outcome.reason
-                if "slipped" in reason_text or "closed on nothing" in reason_text:
+                if outcome.failure in CONTACT_FAILURES:
                     # The contacts failed, not the way there: none of their grasps again.
                     planner.avoid_contacts(step.grasp.index)
                 else:
@@ -554,12 +554,12 @@ def _execute(obj, planner: RegraspPlanner, plan, rotation, position, goal: int, 
                 if resting else "the object did not end resting on the table"
         if not success and tipped:
             reason += f" ({tipped} placement{'s' if tipped > 1 else ''} tipped over on release)"
-        retried = [e["outcome"]["reason"] for e in executed if e["outcome"]["retry"]]
-        knocked = sum("knocked" in r for r in retried)
+        failures = [e["outcome"]["failure"] for e in executed]
+        knocked = failures.count(KNOCKED)
         if not success and knocked:
             reason += f" (the arm knocked the part {knocked} time{'s' if knocked > 1 else ''}" \
                       " before a grasp)"
-        fell = sum("fell back" in r for r in retried)
+        fell = failures.count(FELL)
         if not success and fell:
             reason += f" (the part fell from the hand {fell} time{'s' if fell > 1 else ''})"
         result.update(executed=executed, steps=len(executed), success=bool(success),
