@@ -140,6 +140,9 @@ def dataset_build(
             None, help="Comma-separated mesh/URDF files or category folders instead of "
                        "the catalog."),
         scale: float = typer.Option(1.0, help="Scale applied to --meshes (0.001 for mm)."),
+        skip_unreadable: bool = typer.Option(
+            False, help="List the --meshes files that cannot be read and build the others "
+                        "(default: stop at the first)."),
         drops: int = typer.Option(1000, help="Random drops per object (paper: 1000)."),
         touching: int = typer.Option(200, help="Touching placements per object for D."),
         observations: int = typer.Option(4, help="Observed clouds per object, in stable "
@@ -164,7 +167,13 @@ def dataset_build(
     check_output_folder(out)
     if meshes:
         from stableplace.objects.meshio import load_objects
-        specs = object_specs(load_objects(split_list(meshes), scale=scale))
+        unreadable: list[str] | None = [] if skip_unreadable else None
+        objects = load_objects(split_list(meshes), scale=scale, unreadable=unreadable)
+        for why in unreadable or []:
+            typer.echo(f"skipped: {why}", err=True)
+        if not objects:
+            raise StableplaceError("none of the --meshes files can be read")
+        specs = object_specs(objects)
     else:
         specs = catalog_specs(split, per_category, split_list(categories) or None, first_seed)
     recipe = Recipe(drops=drops, placements=touching, observations=observations, seed=seed)

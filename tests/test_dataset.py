@@ -131,3 +131,23 @@ def test_bad_inputs_give_one_line_errors(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("error:"), (label, result.stderr)
         assert not (tmp_path / "out" / "objects").exists() or not list(
             (tmp_path / "out" / "objects").glob("*.h5")), label
+
+
+def test_an_unreadable_mesh_stops_the_build_or_is_skipped_and_named(mesh_folder, tmp_path):
+    """An empty OBJ among good ones (as pybullet_data's ``random_urdfs/168``): the build
+    stops at it with a one-line error and writes nothing, or with ``--skip-unreadable``
+    names it on stderr and builds the others."""
+    folder = tmp_path / "meshes"
+    (folder / "rods").mkdir(parents=True)
+    (folder / "rods" / "rod.obj").write_bytes((mesh_folder / "rods" / "rod.obj").read_bytes())
+    (folder / "rods" / "empty.obj").write_text("")
+    args = ["dataset", "build", "--meshes", folder, "--drops", 30, "--touching", 4,
+            "--observations", 1, "--quiet"]
+    stopped = run_cli(*args, "-o", tmp_path / "a", check=False)
+    assert stopped.returncode == 2 and stopped.stderr.count("\n") == 1
+    assert "empty.obj" in stopped.stderr and not (tmp_path / "a").exists()
+    skipped = run_cli(*args, "-o", tmp_path / "b", "--skip-unreadable")
+    assert "empty.obj" in skipped.stderr
+    listed = [o["name"] for o in json.loads((tmp_path / "b" / "manifest.json").read_text())
+              ["objects"]]
+    assert listed == ["rods/rod"]

@@ -170,13 +170,18 @@ def _drop_repeated_files(entries: list[_ImportEntry]) -> list[_ImportEntry]:
     return kept
 
 
-def load_objects(paths: list[str | Path], scale: float = 1.0) -> list[RigidObject]:
+def load_objects(paths: list[str | Path], scale: float = 1.0,
+                 unreadable: list[str] | None = None) -> list[RigidObject]:
     """Load files and folders of meshes as rigid objects.
 
     A folder is searched recursively; each file's category is the name of the folder that
     directly holds it and its name is ``"<category>/<stem>"``. Files given directly get
     category ``custom`` and their stem as name. Folders are listed in sorted order; the
     given paths keep their order; a file reached twice is imported once.
+
+    The first file that cannot be read raises its :class:`MeshError`, unless
+    ``unreadable`` is a list: then each such file's one-line error is appended to it and
+    the file is left out (a folder of hundreds of scans with an empty one among them).
     """
     entries: list[_ImportEntry] = []
     for raw in paths:
@@ -187,8 +192,16 @@ def load_objects(paths: list[str | Path], scale: float = 1.0) -> list[RigidObjec
             entries.append(_file_entry(path))
     entries = _drop_repeated_files(entries)
     names = _assign_unique_names(entries)
-    return [load_object(entry.path, scale=scale, name=name, category=entry.category)
-            for entry, name in zip(entries, names)]
+    objects = []
+    for entry, name in zip(entries, names):
+        try:
+            objects.append(load_object(entry.path, scale=scale, name=name,
+                                       category=entry.category))
+        except MeshError as error:
+            if unreadable is None:
+                raise
+            unreadable.append(str(error))
+    return objects
 
 
 def save_mesh(obj_or_mesh: RigidObject | trimesh.Trimesh, path: str | Path) -> None:
