@@ -16,7 +16,7 @@ from stableplace.geometry.rotations import angle_between, geodesic_distance, gra
 from stableplace.objects.catalog import make_part
 from stableplace.objects.rigid import RigidObject
 from stableplace.observation import observe
-from stableplace.regrasp.execute import Executor
+from stableplace.regrasp.execute import CONTACT_FAILURES, FAILURES, Executor, StepOutcome
 from stableplace.regrasp.trajectory import TRANSIT_PART_MARGIN, transit_waypoints
 from stableplace.regrasp.graph import INITIAL, ManipulationGraph, Node, PlanningError, sample_nodes
 from stableplace.regrasp.placements import (
@@ -749,3 +749,19 @@ def test_avoiding_a_grasp_s_contacts_drops_every_grasp_on_them_and_no_other(t_nu
             assert usable == (grasp.index not in same)
     finally:
         planner.close()
+
+
+def test_a_step_failed_on_the_table_is_a_retry_of_its_kind_and_nothing_else_is():
+    """``StepOutcome.failure``: each kind makes the step a retry and is written to the
+    plan JSON; a placed step is none; an unknown kind (a field passed out of place) is
+    refused; after a knock the grasp's contacts stay usable, after the others not."""
+    pose = (np.eye(3), np.zeros(3))
+    placed = StepOutcome(True, "", *pose, 1.0)
+    assert not placed.retry and placed.to_dict()["failure"] == ""
+    for kind in FAILURES:
+        failed = StepOutcome(False, "why", *pose, 1.0, failure=kind)
+        assert failed.retry and failed.to_dict()["failure"] == kind
+        assert failed.to_dict()["retry"] and isinstance(failed.unchecked_transits, int)
+    assert set(FAILURES) - set(CONTACT_FAILURES) == {"knocked"}
+    with pytest.raises(ValueError, match="unknown step failure"):
+        StepOutcome(False, "why", *pose, 1.0, failure=0)

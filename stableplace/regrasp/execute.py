@@ -119,6 +119,7 @@ class ExecutionConfig:
 #: knocked it before the grasp, the part slipped out of the closing fingers, the fingers
 #: closed on nothing, or the part fell from the hand in the lift or the transit.
 KNOCKED, SLIPPED, MISSED, FELL = "knocked", "slipped", "missed", "fell"
+FAILURES = (KNOCKED, SLIPPED, MISSED, FELL)
 #: The retries after which the grasp's contacts, not just its approach, are not tried again.
 CONTACT_FAILURES = (SLIPPED, MISSED, FELL)
 
@@ -134,14 +135,22 @@ class StepOutcome:
     #: node's, height of the object origin) after each phase: where a placement went wrong
     trace: list = field(default_factory=list)
     tipped: bool = False              # placed, but it came to rest in another type
-    #: failed with the part on the table (knocked on the way to the grasp, the grasp
-    #: missed, or the part fell from the hand and lies there by itself): a plan from
-    #: where it lies, with another grasp, may still reach the goal
-    retry: bool = False
-    #: why a retry (one of ``KNOCKED``, ``SLIPPED``, ``MISSED``, ``FELL``); "" otherwise
-    failure: str = ""
     #: transits of the step that found no clear way and went through HOME unchecked
     unchecked_transits: int = 0
+    #: failed with the part on the table: one of ``FAILURES`` (the step is a ``retry``);
+    #: "" otherwise
+    failure: str = ""
+
+    def __post_init__(self):
+        if self.failure not in ("", *FAILURES):
+            raise ValueError(f"unknown step failure {self.failure!r}")
+
+    @property
+    def retry(self) -> bool:
+        """Failed with the part on the table (knocked on the way to the grasp, the grasp
+        missed, or the part fell from the hand and lies there by itself): a plan from
+        where it lies, with another grasp, may still reach the goal."""
+        return bool(self.failure)
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "tipped": self.tipped,
@@ -372,12 +381,11 @@ class Executor:
 
         def outcome(ok: bool, reason: str = "", tipped: bool = False,
                     failure: str = "") -> StepOutcome:
-            # A failure kind makes the step a retry: the part is on the table.
             rotation, position = self.object_pose()
             return StepOutcome(ok, reason, rotation, position,
                                self.scene.world.sim_time - start_time, trace, tipped,
-                               bool(failure), self.unchecked_transits - unchecked_before,
-                               failure)
+                               unchecked_transits=self.unchecked_transits - unchecked_before,
+                               failure=failure)
 
         # Pick.
         resting = self.object_pose()
