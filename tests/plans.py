@@ -14,6 +14,7 @@ import numpy as np
 
 from stableplace.geometry.pose import Pose
 from stableplace.geometry.rotations import geodesic_distance
+from stableplace.regrasp.execute import FAILURES, KNOCKED
 from stableplace.regrasp.graph import INITIAL
 from stableplace.regrasp.placements import PlacementType, flip_type
 from stableplace.regrasp.planner import PlannerConfig
@@ -106,15 +107,14 @@ def check_regrasp_record(result: dict, executed: bool = True,
         steps = result["executed"]
         assert result["steps"] == len(steps) and 1 <= len(steps) <= config.max_executed_steps
         assert result["tipped_placements"] == sum(s["outcome"]["tipped"] for s in steps)
-        assert result["knocked"] == sum(s["outcome"]["failure"] == "knocked" for s in steps)
+        assert result["knocked"] == sum(s["outcome"]["failure"] == KNOCKED for s in steps)
         for step in steps:
             for phase in ("pick", "place"):
                 check_node_grasp(scene, step, phase)
             outcome = step["outcome"]
             assert outcome["ok"] == (outcome["reason"] == "")
             assert not (outcome["retry"] and outcome["ok"])
-            assert outcome["retry"] == (outcome["failure"] in ("knocked", "slipped", "missed",
-                                                                "fell"))
+            assert outcome["retry"] == (outcome["failure"] in FAILURES)
     # The closed loop: a step starts where the tracker saw the part after the one before
     # (replanned from there), or at the planned node the part came to rest near.
     for before, after in zip(steps, steps[1:]):
